@@ -1,0 +1,1 @@
+"""STAMP domains: abstract PPDDL models, problem generators, scenes and refiners."""

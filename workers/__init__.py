@@ -1,0 +1,1 @@
+"""Stateless refinement workers: PyBullet worlds, OMPL motion planning, domain refiners."""
