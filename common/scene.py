@@ -1,0 +1,403 @@
+"""Scene specifications as plain data: bodies (primitives or URDF references) and the robot.
+
+A :class:`Scene` is everything a worker needs to build a PyBullet world (``workers.world``) and
+everything a policy file needs to be replayable on its own. It never touches PyBullet: the
+coordinator and the domains' abstract side build and store scenes, only workers load them.
+
+The robot's *configuration vector* (what motion planners search over) is the base coordinates
+first, then the active joints, in the order of :attr:`RobotSpec.active_joints`:
+
+- ``fixed`` robot: ``(q1, ..., qn)``; its base pose is ``RobotSpec.base_pose``;
+- ``mobile`` robot (an arm on a planar base): ``(x, y, yaw, q1, ..., qn)``; height, roll and pitch
+  come from ``base_pose``;
+- ``flying`` robot (a free-flying primitive body): ``(x, y, z, yaw)``.
+
+:meth:`RobotSpec.config_from_vector` / :meth:`RobotSpec.vector_from_config` convert between that
+vector and the :class:`~common.concrete_state.RobotConfig` stored in concrete states.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+from common.concrete_state import Pose, RobotConfig
+
+Rgba = tuple[float, float, float, float]
+Limits = tuple[tuple[float, float], ...]
+
+
+@dataclass(frozen=True)
+class Box:
+    """A box centred on its pose, with half extents (m) along its local axes."""
+
+    half_extents: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Cylinder:
+    """A cylinder centred on its pose, axis along local z."""
+
+    radius: float
+    height: float
+
+
+@dataclass(frozen=True)
+class Sphere:
+    """A sphere centred on its pose."""
+
+    radius: float
+
+
+@dataclass(frozen=True)
+class Urdf:
+    """A URDF file: a path relative to ``pybullet_data`` (e.g. ``"tray/traybox.urdf"``) or absolute."""
+
+    path: str
+    scale: float = 1.0
+
+
+Shape = Box | Cylinder | Sphere | Urdf
+
+
+@dataclass(frozen=True)
+class Body:
+    """One body of the scene. Fixed bodies never move; movable ones have a pose in the state.
+
+    ``pose`` is the body's initial pose (for a movable body, the concrete state overrides it).
+    Worlds are never stepped, so there is no mass: ``movable`` alone decides whether the collision
+    engine treats the body as static.
+    """
+
+    name: str
+    shape: Shape
+    pose: Pose = Pose()
+    movable: bool = False
+    color: Rgba = (0.6, 0.6, 0.6, 1.0)
+
+
+RobotKind = Literal["fixed", "mobile", "flying"]
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """The robot: what to load, where it stands, which joints move, which link pairs never collide.
+
+    - ``urdf`` is a URDF reference (see :class:`Urdf`) or ``None`` for a primitive robot whose
+      single body is ``shape`` (a flying robot);
+    - ``active_joints`` are the planned joints (URDF joint names), ``fixed_joint_values`` pins other
+      movable joints (e.g. the Panda's fingers, kept open);
+    - ``ee_link`` is the link whose frame grasps are expressed in; ``gripper_links`` are the links
+      a held object may touch (their pairs with the held object are not collision-checked);
+    - ``disabled_collisions`` are link-name pairs excluded from self-collision: adjacent links and
+      links that always touch. ``"base"`` names the root link of a primitive robot;
+    - ``joint_limits`` overrides the URDF limits (``None``: use the URDF's);
+    - ``base_limits`` bounds the base coordinates of a mobile ((x, y, yaw)) or flying
+      ((x, y, z, yaw)) robot;
+    - ``platform`` is a primitive that rides under a mobile arm at ``platform_offset`` in the base
+      frame (a mobile base's chassis); its pair with the arm's root link is not checked.
+    """
+
+    name: str
+    kind: RobotKind
+    base_pose: Pose = Pose()
+    urdf: Urdf | None = None
+    shape: Shape | None = None
+    active_joints: tuple[str, ...] = ()
+    fixed_joint_values: tuple[tuple[str, float], ...] = ()
+    joint_limits: Limits | None = None
+    ee_link: str | None = None
+    gripper_links: tuple[str, ...] = ()
+    disabled_collisions: tuple[tuple[str, str], ...] = ()
+    self_collision: bool = True
+    home: tuple[float, ...] = ()
+    base_limits: Limits = ()
+    platform: Shape | None = None
+    platform_offset: Pose = Pose()
+    color: Rgba = (0.2, 0.4, 0.8, 1.0)
+
+    def __post_init__(self) -> None:
+        if (self.urdf is None) == (self.shape is None):
+            raise ValueError("a robot is either a URDF or a primitive shape")
+        expected = {"fixed": 0, "mobile": 3, "flying": 4}[self.kind]
+        if len(self.base_limits) != expected:
+            raise ValueError(f"a {self.kind} robot needs {expected} base limits")
+        if self.home and len(self.home) != len(self.active_joints):
+            raise ValueError("home must give one value per active joint")
+
+    @property
+    def base_dims(self) -> int:
+        """Number of base coordinates at the front of the configuration vector (0, 3 or 4)."""
+        return len(self.base_limits)
+
+    @property
+    def dimension(self) -> int:
+        """Length of the configuration vector."""
+        return self.base_dims + len(self.active_joints)
+
+    def config_from_vector(self, vector: Sequence[float]) -> RobotConfig:
+        """The :class:`RobotConfig` of a configuration vector (see module docstring)."""
+        if len(vector) != self.dimension:
+            raise ValueError(f"expected {self.dimension} values, got {len(vector)}")
+        joints = tuple(vector[self.base_dims :])
+        if self.kind == "fixed":
+            return RobotConfig(joints, None)
+        if self.kind == "mobile":
+            x, y, yaw = vector[0], vector[1], vector[2]
+            z = self.base_pose.position[2]
+        else:
+            x, y, z, yaw = vector[0], vector[1], vector[2], vector[3]
+        return RobotConfig(joints, Pose((x, y, z), yaw_quaternion(yaw)))
+
+    def vector_from_config(self, config: RobotConfig) -> tuple[float, ...]:
+        """Inverse of :meth:`config_from_vector` (the base must be a pure yaw rotation)."""
+        if self.kind == "fixed":
+            return tuple(config.joints)
+        if config.base is None:
+            raise ValueError(f"a {self.kind} robot's configuration needs a base pose")
+        x, y, z = config.base.position
+        yaw = quaternion_yaw(config.base.orientation)
+        base = (x, y, yaw) if self.kind == "mobile" else (x, y, z, yaw)
+        return base + tuple(config.joints)
+
+    def home_config(self) -> RobotConfig:
+        """The home configuration, with the base at ``base_pose`` for a mobile or flying robot."""
+        if self.kind == "fixed":
+            return RobotConfig(self.home, None)
+        yaw = quaternion_yaw(self.base_pose.orientation)
+        x, y, z = self.base_pose.position
+        base = (x, y, yaw) if self.kind == "mobile" else (x, y, z, yaw)
+        return self.config_from_vector(base + tuple(self.home))
+
+
+def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
+    """Quaternion (x, y, z, w) of a rotation by ``yaw`` rad about the world z axis."""
+    return (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
+
+
+def quaternion_yaw(q: Sequence[float]) -> float:
+    """Yaw (rad, in [-pi, pi]) of a quaternion (x, y, z, w), i.e. its heading about z."""
+    x, y, z, w = q
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A world: named bodies and one robot. Body names are unique and never ``"robot"``."""
+
+    bodies: tuple[Body, ...]
+    robot: RobotSpec
+    metadata: tuple[tuple[str, str], ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        names = [b.name for b in self.bodies]
+        if len(set(names)) != len(names):
+            raise ValueError("body names must be unique")
+        if "robot" in names:
+            raise ValueError("'robot' is reserved for the robot")
+
+    def body(self, name: str) -> Body:
+        """The body called ``name``; ``KeyError`` if none."""
+        for b in self.bodies:
+            if b.name == name:
+                return b
+        raise KeyError(name)
+
+    @property
+    def movable_names(self) -> tuple[str, ...]:
+        """Names of the movable bodies, in scene order."""
+        return tuple(b.name for b in self.bodies if b.movable)
+
+    def to_plain(self) -> dict:
+        """JSON-ready dict (the policy file's ``scene``); inverse of :meth:`from_plain`."""
+        return {
+            "bodies": [_body_to_plain(b) for b in self.bodies],
+            "robot": _robot_to_plain(self.robot),
+            "metadata": [list(kv) for kv in self.metadata],
+        }
+
+    @classmethod
+    def from_plain(cls, data: Mapping) -> Scene:
+        """Rebuild a scene written by :meth:`to_plain`."""
+        return cls(
+            tuple(_body_from_plain(b) for b in data["bodies"]),
+            _robot_from_plain(data["robot"]),
+            tuple((k, v) for k, v in data.get("metadata", ())),
+        )
+
+
+# -- plain-data conversion ----------------------------------------------------------------------
+
+
+def shape_to_plain(shape: Shape) -> dict:
+    """``{"type": "box", ...}`` form of a shape."""
+    if isinstance(shape, Box):
+        return {"type": "box", "half_extents": list(shape.half_extents)}
+    if isinstance(shape, Cylinder):
+        return {"type": "cylinder", "radius": shape.radius, "height": shape.height}
+    if isinstance(shape, Sphere):
+        return {"type": "sphere", "radius": shape.radius}
+    if isinstance(shape, Urdf):
+        return {"type": "urdf", "path": shape.path, "scale": shape.scale}
+    raise TypeError(f"unknown shape {shape!r}")
+
+
+def shape_from_plain(data: Mapping) -> Shape:
+    """Inverse of :func:`shape_to_plain`."""
+    kind = data["type"]
+    if kind == "box":
+        return Box(tuple(data["half_extents"]))  # type: ignore[arg-type]
+    if kind == "cylinder":
+        return Cylinder(data["radius"], data["height"])
+    if kind == "sphere":
+        return Sphere(data["radius"])
+    if kind == "urdf":
+        return Urdf(data["path"], data.get("scale", 1.0))
+    raise ValueError(f"unknown shape type {kind!r}")
+
+
+def _body_to_plain(b: Body) -> dict:
+    return {
+        "name": b.name,
+        "shape": shape_to_plain(b.shape),
+        "pose": b.pose.to_list(),
+        "movable": b.movable,
+        "color": list(b.color),
+    }
+
+
+def _body_from_plain(d: Mapping) -> Body:
+    return Body(
+        d["name"], shape_from_plain(d["shape"]), Pose.from_list(d["pose"]), d["movable"],
+        tuple(d["color"]),  # type: ignore[arg-type]
+    )
+
+
+def _robot_to_plain(r: RobotSpec) -> dict:
+    return {
+        "name": r.name,
+        "kind": r.kind,
+        "base_pose": r.base_pose.to_list(),
+        "urdf": None if r.urdf is None else shape_to_plain(r.urdf),
+        "shape": None if r.shape is None else shape_to_plain(r.shape),
+        "active_joints": list(r.active_joints),
+        "fixed_joint_values": [list(kv) for kv in r.fixed_joint_values],
+        "joint_limits": None if r.joint_limits is None else [list(l) for l in r.joint_limits],
+        "ee_link": r.ee_link,
+        "gripper_links": list(r.gripper_links),
+        "disabled_collisions": [list(p) for p in r.disabled_collisions],
+        "self_collision": r.self_collision,
+        "home": list(r.home),
+        "base_limits": [list(l) for l in r.base_limits],
+        "platform": None if r.platform is None else shape_to_plain(r.platform),
+        "platform_offset": r.platform_offset.to_list(),
+        "color": list(r.color),
+    }
+
+
+def _robot_from_plain(d: Mapping) -> RobotSpec:
+    def limits(v):
+        return tuple((float(lo), float(hi)) for lo, hi in v)
+
+    urdf = d.get("urdf")
+    return RobotSpec(
+        name=d["name"],
+        kind=d["kind"],
+        base_pose=Pose.from_list(d["base_pose"]),
+        urdf=None if urdf is None else shape_from_plain(urdf),  # type: ignore[arg-type]
+        shape=None if d.get("shape") is None else shape_from_plain(d["shape"]),
+        active_joints=tuple(d["active_joints"]),
+        fixed_joint_values=tuple((n, float(v)) for n, v in d["fixed_joint_values"]),
+        joint_limits=None if d.get("joint_limits") is None else limits(d["joint_limits"]),
+        ee_link=d.get("ee_link"),
+        gripper_links=tuple(d.get("gripper_links", ())),
+        disabled_collisions=tuple((a, b) for a, b in d.get("disabled_collisions", ())),
+        self_collision=d.get("self_collision", True),
+        home=tuple(d.get("home", ())),
+        base_limits=limits(d.get("base_limits", ())),
+        platform=None if d.get("platform") is None else shape_from_plain(d["platform"]),
+        platform_offset=Pose.from_list(d.get("platform_offset", Pose().to_list())),
+        color=tuple(d.get("color", (0.2, 0.4, 0.8, 1.0))),  # type: ignore[arg-type]
+    )
+
+
+# -- robots -------------------------------------------------------------------------------------
+
+PANDA_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
+PANDA_HOME = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
+PANDA_GRIPPER_LINKS = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
+# Adjacent links (parent and child in the kinematic tree, with the massless panda_link8 collapsed so
+# that panda_link7 and panda_hand are adjacent). Measured on 2,000 random configurations: these are
+# the only pairs of the pybullet_data Panda that touch in every configuration; everything else
+# (e.g. link5-link7, ~10% of random configurations) is a real collision of the collision hulls.
+PANDA_DISABLED_COLLISIONS = (
+    ("panda_link0", "panda_link1"),
+    ("panda_link1", "panda_link2"),
+    ("panda_link2", "panda_link3"),
+    ("panda_link3", "panda_link4"),
+    ("panda_link4", "panda_link5"),
+    ("panda_link5", "panda_link6"),
+    ("panda_link6", "panda_link7"),
+    ("panda_link7", "panda_hand"),
+    ("panda_hand", "panda_leftfinger"),
+    ("panda_hand", "panda_rightfinger"),
+)
+
+
+def panda_robot(
+    base_pose: Pose = Pose(),
+    *,
+    mobile: bool = False,
+    base_limits: Limits = ((-2.0, 2.0), (-2.0, 2.0), (-math.pi, math.pi)),
+    finger_width: float = 0.04,
+    platform_half_extents: tuple[float, float, float] = (0.3, 0.25, 0.15),
+) -> RobotSpec:
+    """A Franka Panda (``franka_panda/panda.urdf`` from pybullet_data), bolted or on a mobile base.
+
+    The fingers are pinned open at ``finger_width`` (m each) and not planned. The end-effector
+    frame is ``panda_grasptarget`` (between the fingertips). A mobile Panda rides on a box
+    platform whose top face is at the arm's base height; ``base_pose`` then gives the base height
+    and the initial (x, y, yaw).
+    """
+    platform = None
+    offset = Pose()
+    if mobile:
+        hx, hy, hz = platform_half_extents
+        platform = Box((hx, hy, hz))
+        offset = Pose((0.0, 0.0, -hz - 0.001))
+    return RobotSpec(
+        name="panda",
+        kind="mobile" if mobile else "fixed",
+        base_pose=base_pose,
+        urdf=Urdf("franka_panda/panda.urdf"),
+        active_joints=PANDA_JOINTS,
+        fixed_joint_values=(("panda_finger_joint1", finger_width), ("panda_finger_joint2", finger_width)),
+        ee_link="panda_grasptarget",
+        gripper_links=PANDA_GRIPPER_LINKS,
+        disabled_collisions=PANDA_DISABLED_COLLISIONS,
+        self_collision=True,
+        home=PANDA_HOME,
+        base_limits=base_limits if mobile else (),
+        platform=platform,
+        platform_offset=offset,
+    )
+
+
+def uav_robot(
+    base_pose: Pose = Pose((0.0, 0.0, 1.0)),
+    *,
+    base_limits: Limits = ((-5.0, 5.0), (-5.0, 5.0), (0.1, 3.0), (-math.pi, math.pi)),
+    half_extents: tuple[float, float, float] = (0.2, 0.2, 0.05),
+) -> RobotSpec:
+    """A free-flying UAV for inspection: one box body, configuration (x, y, z, yaw)."""
+    return RobotSpec(
+        name="uav",
+        kind="flying",
+        base_pose=base_pose,
+        shape=Box(half_extents),
+        self_collision=False,
+        base_limits=base_limits,
+        color=(0.9, 0.5, 0.1, 1.0),
+    )

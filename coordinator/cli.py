@@ -1,0 +1,98 @@
+"""The ``stamp`` command line.
+
+Each sub-command is a small function taking parsed arguments and returning an exit code:
+0 success, 2 bad input (with a message naming file, line and column where there is one),
+3 a time limit reached.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from typing import Sequence
+
+EXIT_OK, EXIT_BAD_INPUT, EXIT_TIMEOUT = 0, 2, 3
+
+
+def _cmd_ssp(args: argparse.Namespace) -> int:
+    """Solve a PPDDL problem at the abstract level alone and print what the policy achieves."""
+    from common.grounding import GroundingError, ground
+    from common.ppddl import PPDDLError, load
+    from coordinator.ssp import SolverTimeout, solve
+
+    started = time.perf_counter()
+    try:
+        parsed = load(args.files)
+        task = ground(parsed)
+    except (PPDDLError, GroundingError) as exc:
+        print(exc, file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        result = solve(task, horizon=args.horizon, heuristic=args.heuristic, max_time=args.time_limit)
+    except SolverTimeout as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_TIMEOUT
+    report = {
+        "domain": parsed.domain.name,
+        "problem": parsed.problem.name,
+        "horizon": args.horizon,
+        "goal_probability": result.goal_probability,
+        "expected_cost": result.expected_cost,
+        "states_expanded": result.states_expanded,
+        "policy_size": result.policy_size,
+        "atoms": len(task.atoms),
+        "actions": len(task.actions),
+        "time_s": round(time.perf_counter() - started, 6),
+        "solve_time_s": round(result.time_s, 6),
+    }
+    if args.json:
+        print(json.dumps(report))
+    else:
+        width = max(len(k) for k in report)
+        for key, value in report.items():
+            print(f"{key:<{width}}  {value}")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="stamp", description="Stochastic task and motion planning.")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress to stderr")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    ssp = sub.add_parser("ssp", help="solve a PPDDL problem at the abstract level (the SSP solver alone)",
+                         description="Maximise the probability of reaching the goal, then minimise the "
+                                     "expected cost; print what the optimal policy achieves.")
+    ssp.add_argument("files", nargs="+", metavar="FILE",
+                     help="DOMAIN.pddl PROBLEM.pddl, or one file holding both")
+    ssp.add_argument("--horizon", type=_non_negative_int, default=None,
+                     help="at most H actions (a finite-horizon, non-stationary policy); default unbounded")
+    ssp.add_argument("--heuristic", choices=("hmax", "zero"), default="hmax", help=argparse.SUPPRESS)
+    ssp.add_argument("--time-limit", type=float, default=float("inf"), metavar="S",
+                     help="give up after S seconds (exit code 3)")
+    ssp.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    ssp.set_defaults(run=_cmd_ssp)
+    return parser
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text}'") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
+    return value
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    return args.run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

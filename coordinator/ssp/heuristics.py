@@ -1,0 +1,145 @@
+"""Admissible heuristics on a ground task: h-max on the all-outcomes determinization.
+
+h-max is the cost of the most expensive goal atom when every outcome of every action may be
+chosen and deletes are ignored. It never overestimates the cost of reaching the goal, and when it
+is infinite the goal is unreachable: the state is a dead end. The solver takes ``(1, h)`` as the
+optimistic value of a state (see ``lao``) and needs both properties.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass
+
+from common.conditions import relaxed_positive
+from common.effects import certain_cost, relaxed_units
+from common.grounding import GroundTask
+
+INFINITY = math.inf
+
+
+@dataclass(frozen=True)
+class RelaxedUnit:
+    """A determinized, delete-relaxed action: needs ``pre`` (a mask), adds ``add``, costs ``cost``."""
+
+    pre: int
+    add: int
+    cost: float
+
+
+def relaxed_units_of(task: GroundTask) -> list[RelaxedUnit]:
+    """Every outcome branch of every action as a relaxed unit (compiles all effects)."""
+    units: dict[tuple[int, int], float] = {}
+    for action in task.actions:
+        pre = relaxed_positive(action.precondition)
+        effect = task.effect(action.index)
+        cost = certain_cost(effect) if task.uses_costs else 1.0
+        for needs, add in relaxed_units(effect):
+            key = (pre | needs, add)
+            if cost < units.get(key, INFINITY):
+                units[key] = cost
+    return [RelaxedUnit(pre, add, cost) for (pre, add), cost in units.items()]
+
+
+class HMax:
+    """h-max of a task, one call per state.
+
+    With equal action costs it runs in relaxed layers over bit masks (each layer applies every
+    unit whose precondition holds), which is exact for h-max and fast in Python; otherwise it runs
+    a Dijkstra over atoms.
+    """
+
+    def __init__(self, task: GroundTask) -> None:
+        self.units = relaxed_units_of(task)
+        self.goal = relaxed_positive(task.goal)
+        costs = {u.cost for u in self.units}
+        self.unit_cost = costs.pop() if len(costs) == 1 else None
+        self._layered = [(u.pre, u.add) for u in self.units]
+        self._by_atom: dict[int, list[int]] = {}
+        self._pre_counts = []
+        for i, u in enumerate(self.units):
+            count = 0
+            mask = u.pre
+            while mask:
+                low = mask & -mask
+                self._by_atom.setdefault(low.bit_length() - 1, []).append(i)
+                count += 1
+                mask ^= low
+            self._pre_counts.append(count)
+
+    def steps(self, state: int) -> float:
+        """h-max with every action costing 1: a lower bound on the number of actions to the goal."""
+        return self._layers(state, 1.0)
+
+    def __call__(self, state: int) -> float:
+        """h-max with the task's action costs: a lower bound on the cost to the goal."""
+        if self.unit_cost is not None:
+            return self._layers(state, self.unit_cost)
+        return self._dijkstra(state)
+
+    def _layers(self, state: int, cost: float) -> float:
+        goal = self.goal
+        reached = state
+        if reached & goal == goal:
+            return 0.0
+        pending = self._layered
+        layer = 0
+        while True:
+            layer += 1
+            new = reached
+            rest = []
+            for unit in pending:
+                if reached & unit[0] == unit[0]:
+                    new |= unit[1]
+                else:
+                    rest.append(unit)
+            if new & goal == goal:
+                return layer * cost
+            if new == reached:
+                return INFINITY
+            reached, pending = new, rest
+
+    def _dijkstra(self, state: int) -> float:
+        goal = self.goal
+        if state & goal == goal:
+            return 0.0
+        dist: dict[int, float] = {}
+        heap: list[tuple[float, int]] = []
+        mask = state
+        while mask:
+            low = mask & -mask
+            heap.append((0.0, low.bit_length() - 1))
+            mask ^= low
+        remaining = list(self._pre_counts)
+        ready = [i for i, n in enumerate(remaining) if n == 0]
+        for i in ready:
+            for atom in _bits(self.units[i].add):
+                heap.append((self.units[i].cost, atom))
+        heapq.heapify(heap)
+        goal_left = goal & ~state
+        while heap:
+            d, atom = heapq.heappop(heap)
+            if atom in dist:
+                continue
+            dist[atom] = d
+            goal_left &= ~(1 << atom)
+            if not goal_left:
+                return d
+            for i in self._by_atom.get(atom, ()):
+                remaining[i] -= 1
+                if remaining[i] == 0:
+                    unit = self.units[i]
+                    for added in _bits(unit.add):
+                        if added not in dist:
+                            heapq.heappush(heap, (d + unit.cost, added))
+        return INFINITY
+
+
+def _bits(mask: int) -> list[int]:
+    bits = []
+    while mask:
+        low = mask & -mask
+        bits.append(low.bit_length() - 1)
+        mask ^= low
+    return bits

@@ -1,0 +1,6 @@
+(define (problem bonus-1)
+  (:domain bonus)
+  (:init (at-start))
+  (:goal (at-end))
+  (:goal-reward 10)
+  (:metric maximize (reward)))

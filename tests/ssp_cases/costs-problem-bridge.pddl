@@ -1,0 +1,5 @@
+(define (problem costs-bridge)
+  (:domain costs)
+  (:init (bridge-open) (= (total-cost) 0))
+  (:goal (done))
+  (:metric minimize (total-cost)))

@@ -1,0 +1,5 @@
+(define (problem costs-cheap)
+  (:domain costs)
+  (:init (cheap-ok) (= (total-cost) 0))
+  (:goal (done))
+  (:metric minimize (total-cost)))

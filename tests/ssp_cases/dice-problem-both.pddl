@@ -1,0 +1,4 @@
+(define (problem dice-both)
+  (:domain dice)
+  (:init (may-roll) (may-bet))
+  (:goal (won)))

@@ -1,0 +1,4 @@
+(define (problem dice-roll-only)
+  (:domain dice)
+  (:init (may-roll))
+  (:goal (won)))

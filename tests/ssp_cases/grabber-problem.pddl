@@ -1,0 +1,5 @@
+(define (problem grabber-1)
+  (:domain grabber)
+  (:objects t1 - thing)
+  (:init (on-table t1))
+  (:goal (in-hand t1)))

@@ -1,0 +1,5 @@
+(define (problem lamps-3)
+  (:domain lamps)
+  (:objects l1 l2 l3 - lamp)
+  (:init (power) (wired l1) (wired l2))
+  (:goal (forall (?l - lamp) (on ?l))))

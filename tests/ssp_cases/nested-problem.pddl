@@ -1,0 +1,4 @@
+(define (problem nested-1)
+  (:domain nested)
+  (:init (ready))
+  (:goal (b)))

@@ -1,0 +1,5 @@
+(define (problem packing-exists)
+  (:domain packing)
+  (:objects a b c d - item)
+  (:init (red a) (fragile a) (heavy b) (red c) (heavy c))
+  (:goal (exists (?x - item) (and (packed ?x) (heavy ?x)))))

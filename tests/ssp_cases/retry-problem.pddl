@@ -1,0 +1,4 @@
+(define (problem retry-1)
+  (:domain retry)
+  (:init (coin))
+  (:goal (done)))

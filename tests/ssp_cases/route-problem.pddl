@@ -1,0 +1,4 @@
+(define (problem commute)
+  (:domain route)
+  (:init (at-home))
+  (:goal (at-office)))

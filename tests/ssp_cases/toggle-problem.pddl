@@ -1,0 +1,4 @@
+(define (problem toggle-1)
+  (:domain toggle)
+  (:init (p))
+  (:goal (and (p) (done))))

@@ -1,0 +1,5 @@
+(define (problem walker-1)
+  (:domain walker)
+  (:objects s1 s2 - spot)
+  (:init (located s1) (adjacent s1 s2))
+  (:goal (located s2)))

@@ -1,0 +1,4 @@
+(define (problem wiring-charged)
+  (:domain wiring)
+  (:init (present) (charged))
+  (:goal (lit)))

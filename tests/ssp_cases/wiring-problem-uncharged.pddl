@@ -1,0 +1,4 @@
+(define (problem wiring-uncharged)
+  (:domain wiring)
+  (:init (present))
+  (:goal (lit)))

@@ -1,0 +1,182 @@
+"""The collision checker against PyBullet's pairwise ground truth, and the cases it must catch."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import random
+
+import pybullet as p
+import pytest
+
+from common.concrete_state import HeldObject, Pose
+from workers.collision import PENETRATION_MARGIN, CollisionChecker
+from workers.ik import solve_ik
+from workers.world import BASE_LINK, attach, ee_pose, object_pose, set_config
+
+
+def _checked_self_pairs(world) -> list[tuple[int, int]]:
+    """Link pairs the checker must test: all pairs with geometry, minus parent/child and disabled."""
+    body, cid = world.robot.body, world.client
+    n = p.getNumJoints(body, physicsClientId=cid)
+    parent = {j: p.getJointInfo(body, j, physicsClientId=cid)[16] for j in range(n)}
+    index = world.robot.link_index
+    disabled = {frozenset((index[a], index[b])) for a, b in world.robot.spec.disabled_collisions}
+    with_geometry = [
+        link for link in range(BASE_LINK, n) if p.getCollisionShapeData(body, link, physicsClientId=cid)
+    ]
+    return [
+        (a, b)
+        for a, b in itertools.combinations(with_geometry, 2)
+        if frozenset((a, b)) not in disabled and parent.get(b) != a and parent.get(a) != b
+    ]
+
+
+def _ground_truth(world, q, self_pairs, margin) -> bool:
+    """Collision by pairwise getClosestPoints(distance=0), independent of the contact manifolds."""
+    body, cid = world.robot.body, world.client
+    set_config(world, q)
+    for name, bid in world.bodies.items():
+        for c in p.getClosestPoints(body, bid, 0.0, physicsClientId=cid):
+            # The bolted base link is static, like the fixed bodies: that pair is never tested.
+            if c[3] == BASE_LINK and not world.scene.body(name).movable:
+                continue
+            if c[8] < -margin:
+                return True
+    for a, b in self_pairs:
+        for c in p.getClosestPoints(body, body, 0.0, linkIndexA=a, linkIndexB=b, physicsClientId=cid):
+            if c[8] < -margin:
+                return True
+    return False
+
+
+def test_checker_agrees_with_pairwise_closest_points(table_world):
+    """1,000 uniform random configurations plus 500 in short runs of small steps (the runs are
+    where stale contact manifolds would show), same 1 mm margin on both sides: zero
+    disagreements."""
+    checker = CollisionChecker(table_world)
+    self_pairs = _checked_self_pairs(table_world)
+    assert len(self_pairs) > 30
+    rng = random.Random(0)
+    limits = table_world.robot.limits
+    configs = [tuple(rng.uniform(lo, hi) for lo, hi in limits) for _ in range(1000)]
+    for q in configs[:50]:
+        configs += [tuple(v + 0.01 * k for v in q) for k in range(1, 11)]
+    disagreements = []
+    colliding = 0
+    for q in configs:
+        truth = _ground_truth(table_world, q, self_pairs, PENETRATION_MARGIN)
+        colliding += truth
+        if checker(q) != truth:
+            disagreements.append(q)
+    assert 100 < colliding < len(configs) - 100  # both answers well represented
+    assert disagreements == []
+
+
+def test_home_configuration_is_free(table_world):
+    checker = CollisionChecker(table_world)
+    assert not checker(table_world.scene.robot.home)
+    assert checker.contacts(table_world.scene.robot.home) == []
+
+
+def test_arm_folded_into_itself_is_detected(table_world):
+    # Shoulder up, elbow fully bent, wrist folded back: the hand runs into link 5 / the forearm.
+    folded = (0.0, 0.0, 0.0, -3.0, 0.0, 0.0, 0.0)
+    checker = CollisionChecker(table_world)
+    assert checker(folded)
+    contacts = checker.contacts(folded)
+    assert contacts and all(c.body_a == c.body_b == "robot" for c in contacts)
+
+
+def test_reaching_into_the_table_is_detected(table_world):
+    checker = CollisionChecker(table_world)
+    down = (0.0, 1.8, 0.0, -0.1, 0.0, 1.8, 0.0)  # arm stretched forward and down
+    assert checker(down)
+    assert checker.colliding_bodies(down) == {"table", "divider"}
+
+
+def _restore(world, name, pose):
+    attach(world, None)
+    p.resetBasePositionAndOrientation(
+        world.bodies[name], pose.position, pose.orientation, physicsClientId=world.client
+    )
+
+
+def test_held_object_moves_with_the_gripper(table_world):
+    name = "box00"
+    grasp = Pose((0.0, 0.0, 0.03))
+    start_pose = object_pose(table_world, name)
+    checker = CollisionChecker(table_world, HeldObject(name, grasp))
+    try:
+        for q in (table_world.scene.robot.home, (0.8, -0.3, 0.2, -2.0, 0.1, 1.9, 0.0)):
+            checker(q)
+            ee = ee_pose(table_world)
+            expected, _ = p.multiplyTransforms(
+                ee.position, ee.orientation, grasp.position, grasp.orientation
+            )
+            assert math.dist(object_pose(table_world, name).position, expected) < 1e-6
+        assert math.dist(object_pose(table_world, name).position, start_pose.position) > 0.1
+    finally:
+        _restore(table_world, name, start_pose)
+
+
+def _above_divider(world):
+    """A configuration with the gripper pointing down 6 cm above the divider's top."""
+    target = Pose((0.6, 0.0, 0.36), (1.0, 0.0, 0.0, 0.0))
+    result = solve_ik(world, target, is_valid=CollisionChecker(world).is_valid, max_time=5.0, seed=0)
+    assert result.solved
+    return result.config
+
+
+def test_held_object_collisions_are_detected(table_world):
+    # The bare gripper above the divider is free; holding a box that hangs 10 cm below the
+    # fingertips in the same configuration pushes the box into the divider.
+    q = _above_divider(table_world)
+    assert not CollisionChecker(table_world)(q)
+    name = "box01"
+    start_pose = object_pose(table_world, name)
+    try:
+        near = CollisionChecker(table_world, HeldObject(name, Pose((0.0, 0.0, 0.0))))
+        assert not near(q)  # between the fingers, touching them: not a collision
+        hanging = CollisionChecker(table_world, HeldObject(name, Pose((0.0, 0.0, 0.1))))
+        assert hanging(q)
+        assert "divider" in hanging.colliding_bodies(q)
+        assert any(name in (c.body_a, c.body_b) for c in hanging.contacts(q))
+    finally:
+        _restore(table_world, name, start_pose)
+
+
+def test_ignored_body_is_not_an_obstacle(table_world):
+    # Put box05 where the gripper is at home: a collision, unless box05 is ignored.
+    name = "box05"
+    start_pose = object_pose(table_world, name)
+    home = table_world.scene.robot.home
+    try:
+        set_config(table_world, home)
+        ee = ee_pose(table_world)
+        p.resetBasePositionAndOrientation(
+            table_world.bodies[name], ee.position, (0, 0, 0, 1), physicsClientId=table_world.client
+        )
+        checker = CollisionChecker(table_world)
+        assert checker(home) and checker.colliding_bodies(home) == {name}
+        assert not CollisionChecker(table_world, ignore=(name,))(home)
+    finally:
+        _restore(table_world, name, start_pose)
+
+
+def test_mobile_base_collides_with_the_table(mobile_world):
+    checker = CollisionChecker(mobile_world)
+    home = mobile_world.scene.robot.home
+    assert not checker((-0.8, 0.0, 0.0) + home)
+    inside = (0.6, 0.0, 0.0) + home  # the platform where the table is
+    assert checker(inside)
+    assert "table" in checker.colliding_bodies(inside)
+
+
+def test_uav_collides_with_the_wall_not_in_the_window(uav_world):
+    checker = CollisionChecker(uav_world)
+    assert not checker((-2.0, -2.0, 1.0, 0.0))
+    assert checker((-1.0, 0.0, 1.0, 0.0))  # inside the wall
+    assert not checker((1.0, 0.0, 1.4, 0.0))  # in the window
+    assert checker((1.0, 0.0, 0.95, 0.0))  # in the window, but low: hits its sill
+    assert checker((-2.0, -2.0, 0.2, 0.0)) is False  # lowest allowed altitude clears the floor

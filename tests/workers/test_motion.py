@@ -1,0 +1,192 @@
+"""Motion planning: success rate on the cluttered table, the resolution contract, budgets."""
+
+from __future__ import annotations
+
+import math
+import random
+import threading
+import time
+
+import pytest
+
+from common.concrete_state import HeldObject, Pose
+from workers.collision import CollisionChecker
+from workers.motion import (
+    JOINT_RESOLUTION,
+    default_resolution,
+    interpolate,
+    motion_is_valid,
+    path_is_valid,
+    plan_motion,
+    segment_count,
+)
+from workers.world import attach
+
+# -- the resolution contract, on injected geometry ----------------------------------------------
+
+
+def test_segment_count_is_the_max_norm_step():
+    assert segment_count((0.0, 0.0), (0.5, 0.1), (0.05, 0.05)) == 10
+    assert segment_count((0.0, 0.0), (0.0, 0.1), (0.05, 0.01)) == 10
+    assert segment_count((0.0,), (0.0,), (0.05,)) == 1
+
+
+def test_motion_checks_every_grid_state_and_the_end():
+    seen = []
+    assert motion_is_valid((0.0,), (1.0,), lambda q: seen.append(q[0]) or True, (0.1,))
+    assert sorted(round(v, 9) for v in seen) == [round(0.1 * k, 9) for k in range(1, 11)]
+    assert seen[0] == 1.0  # the end first, then bisection
+
+
+def test_thin_obstacle_wider_than_the_resolution_is_found():
+    wall = lambda q: not (0.43 <= q[0] <= 0.48)  # 5 cm wall, 5 cm steps  # noqa: E731
+    assert not motion_is_valid((0.0,), (1.0,), wall, (0.05,))
+
+
+def test_interpolate_yields_the_checked_states():
+    path = [(0.0, 0.0), (0.2, 0.0), (0.2, 0.1)]
+    states = list(interpolate(path, (0.05, 0.05)))
+    assert states[0] == (0.0, 0.0) and states[-1] == (0.2, 0.1)
+    assert len(states) == 1 + 4 + 2
+
+
+def _wall_2d(gap: bool):
+    """Unit square with a wall at x in [0.45, 0.55], with or without a gap at y > 0.8."""
+    return lambda q: not (0.45 <= q[0] <= 0.55 and (q[1] < 0.8 or not gap))
+
+
+UNIT = ((0.0, 1.0), (0.0, 1.0))
+
+
+def test_plan_around_a_wall_and_simplify():
+    r = plan_motion((0.1, 0.1), (0.9, 0.1), _wall_2d(True), UNIT, max_time=5.0, seed=1,
+                    resolution=(0.01, 0.01))
+    assert r.solved and r.planner == "RRTConnect"
+    assert r.path[0] == (0.1, 0.1) and r.path[-1] == (0.9, 0.1)
+    assert path_is_valid(r.path, _wall_2d(True), (0.01, 0.01))
+    assert len(r.path) <= 6  # simplified: up, through the gap, down
+
+
+def test_direct_path_skips_the_planner():
+    r = plan_motion((0.1, 0.1), (0.3, 0.9), _wall_2d(True), UNIT, max_time=1.0, seed=0)
+    assert r.solved and r.planner == "direct" and r.path == ((0.1, 0.1), (0.3, 0.9))
+
+
+def test_same_seed_same_path_other_seed_other_path():
+    kw = dict(max_time=5.0, resolution=(0.01, 0.01), simplify=False)
+    a = plan_motion((0.1, 0.1), (0.9, 0.1), _wall_2d(True), UNIT, seed=7, **kw)
+    b = plan_motion((0.1, 0.1), (0.9, 0.1), _wall_2d(True), UNIT, seed=7, **kw)
+    c = plan_motion((0.1, 0.1), (0.9, 0.1), _wall_2d(True), UNIT, seed=8, **kw)
+    assert a.solved and a.path == b.path and a.path != c.path
+
+
+@pytest.mark.parametrize("planner", ["RRT", "BITstar", "PRM", "KPIECE1"])
+def test_planner_by_name(planner):
+    r = plan_motion((0.1, 0.1), (0.9, 0.1), _wall_2d(True), UNIT, max_time=2.0, seed=3,
+                    planner=planner, resolution=(0.01, 0.01))
+    assert r.solved and r.planner == planner
+    assert path_is_valid(r.path, _wall_2d(True), (0.01, 0.01))
+
+
+def test_unknown_planner_is_an_error():
+    with pytest.raises(ValueError, match="unknown OMPL"):
+        plan_motion((0.1, 0.1), (0.9, 0.1), _wall_2d(True), UNIT, max_time=1.0, seed=0,
+                    planner="NoSuchPlanner")
+
+
+def test_impossible_query_times_out_within_budget():
+    t0 = time.perf_counter()
+    r = plan_motion((0.1, 0.1), (0.9, 0.1), _wall_2d(False), UNIT, max_time=0.3, seed=0)
+    assert r.status == "timeout" and r.path == ()
+    assert time.perf_counter() - t0 < 0.6
+
+
+def test_cancel_event_stops_planning():
+    cancel = threading.Event()
+    threading.Timer(0.2, cancel.set).start()
+    t0 = time.perf_counter()
+    r = plan_motion((0.1, 0.1), (0.9, 0.1), _wall_2d(False), UNIT, max_time=30.0, seed=0,
+                    cancel=cancel)
+    assert r.status == "cancelled"
+    assert time.perf_counter() - t0 < 1.0
+
+
+def test_invalid_endpoints_are_reported():
+    wall = _wall_2d(True)
+    assert plan_motion((0.5, 0.1), (0.9, 0.1), wall, UNIT, max_time=1, seed=0).status == "invalid_start"
+    assert plan_motion((0.1, 0.1), (0.5, 0.1), wall, UNIT, max_time=1, seed=0).status == "invalid_goal"
+    assert plan_motion((0.1, 0.1), (1.5, 0.1), wall, UNIT, max_time=1, seed=0).status == "out_of_bounds"
+
+
+# -- real robots in real PyBullet worlds -----------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_panda_cluttered_table_success_rate(table_world, sample_free):
+    """50 seeded queries between random collision-free configurations; a success is a path found
+    within the 10 s budget whose every state at the stated resolution is collision-free."""
+    checker = CollisionChecker(table_world)
+    rng = random.Random(2024)
+    resolution = (JOINT_RESOLUTION,) * 7
+    n, successes, failures = 50, 0, []
+    for i in range(n):
+        start, goal = sample_free(checker, rng), sample_free(checker, rng)
+        r = plan_motion(start, goal, checker.is_valid, table_world.robot.limits, max_time=10.0,
+                        seed=i, resolution=resolution)
+        if r.solved and path_is_valid(r.path, checker.is_valid, resolution):
+            successes += 1
+        else:
+            failures.append((i, r.status))
+    assert successes >= math.ceil(0.99 * n), failures
+
+
+def test_panda_plan_with_a_held_object(table_world, sample_free):
+    name = "box02"
+    held = HeldObject(name, Pose((0.0, 0.0, 0.04)))
+    start_pose = table_world.scene.body(name).pose
+    try:
+        checker = CollisionChecker(table_world, held)
+        rng = random.Random(5)
+        resolution = (JOINT_RESOLUTION,) * 7
+        for i in range(5):
+            start, goal = sample_free(checker, rng), sample_free(checker, rng)
+            r = plan_motion(start, goal, checker.is_valid, table_world.robot.limits,
+                            max_time=10.0, seed=i)
+            assert r.solved and path_is_valid(r.path, checker.is_valid, resolution)
+    finally:
+        attach(table_world, None)
+        import pybullet as p
+
+        p.resetBasePositionAndOrientation(
+            table_world.bodies[name], start_pose.position, start_pose.orientation,
+            physicsClientId=table_world.client,
+        )
+
+
+def test_uav_plans_through_the_window(uav_world, sample_free):
+    checker = CollisionChecker(uav_world)
+    resolution = default_resolution(4, 0)
+    limits = uav_world.robot.limits
+    start, goal = (-2.0, -2.0, 1.0, 0.0), (2.0, 2.0, 1.0, 1.0)  # either side of the wall
+    r = plan_motion(start, goal, checker.is_valid, limits, max_time=10.0, seed=0,
+                    resolution=resolution)
+    assert r.solved and r.planner == "RRTConnect"
+    assert path_is_valid(r.path, checker.is_valid, resolution)
+    crossing = [q for q in interpolate(r.path, resolution) if abs(q[1]) < 0.05]
+    assert crossing and all(0.6 < q[0] < 1.4 and 1.0 < q[2] < 1.8 for q in crossing)
+    rng = random.Random(3)
+    for i in range(10):
+        a, b = sample_free(checker, rng), sample_free(checker, rng)
+        r = plan_motion(a, b, checker.is_valid, limits, max_time=10.0, seed=i, resolution=resolution)
+        assert r.solved and path_is_valid(r.path, checker.is_valid, resolution)
+
+
+def test_mobile_panda_plans_base_and_arm(mobile_world, sample_free):
+    checker = CollisionChecker(mobile_world)
+    resolution = default_resolution(3, 7)
+    limits = mobile_world.robot.limits
+    rng = random.Random(4)
+    for i in range(5):
+        a, b = sample_free(checker, rng), sample_free(checker, rng)
+        r = plan_motion(a, b, checker.is_valid, limits, max_time=10.0, seed=i, resolution=resolution)
+        assert r.solved and path_is_valid(r.path, checker.is_valid, resolution)

@@ -1,0 +1,309 @@
+"""Configuration-space motion planning with OMPL 2.x (nanobind bindings).
+
+:func:`plan_motion` plans a collision-free path between two configuration vectors; the geometry
+comes in as a callable ``is_valid(q) -> bool`` (a :class:`workers.collision.CollisionChecker`'s
+``is_valid`` in practice, a lambda in unit tests), so nothing here imports PyBullet.
+
+Contracts:
+
+- **Edge resolution.** A straight motion ``a -> b`` is valid when ``b`` and the
+  ``n - 1`` evenly spaced states strictly between ``a`` and ``b`` are valid, with
+  ``n = ceil(max_i |b_i - a_i| / resolution_i)``: no coordinate moves more than its resolution
+  between two checked states (a max-norm step, unlike OMPL's default L2 fraction of the space
+  extent). :data:`DEFAULT_RESOLUTION` is 0.05 rad for joints (and for yaw) and 0.02 m for base
+  translation. States are checked in bisection order, so colliding edges fail early. The same rule
+  is what :func:`path_is_valid` / :func:`interpolate` apply to a returned path.
+- **Direct path first.** If the straight motion start -> goal is valid the planner is not called
+  (``MotionResult.planner == "direct"``), as caelan's ``birrt`` does.
+- **Budget.** ``max_time`` (seconds) bounds the whole call: planning, then simplification in
+  what is left of it (capped by ``simplify_time``).
+- **Seeds.** ``seed`` makes a call reproducible: OMPL's RNGs draw their seeds from one process-wide
+  seed generator, which :func:`plan_motion` re-seeds before creating the planner and the
+  simplifier, so every RNG they own is seeded from ``seed`` alone. OMPL logs an error when re-seeded
+  after its first RNG exists; that message is silenced here. Because the generator is process-wide,
+  two threads must not plan at once (``solve()`` holds the GIL anyway; run planners in
+  processes, as workers do).
+- **Cancellation.** ``cancel`` (a ``threading.Event``) is polled by the planner's termination
+  condition (a Python callable, called between planner iterations) and by the simplifier: setting
+  it from another thread stops the call within one iteration (the callbacks release the GIL between
+  Python bytecodes, so the other thread gets to run).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+from workers import ompl_support
+
+ob, og, ou = ompl_support.ob, ompl_support.og, ompl_support.ou
+
+log = logging.getLogger(__name__)
+
+Config = tuple[float, ...]
+Limits = Sequence[tuple[float, float]]
+ValidityFn = Callable[[Sequence[float]], bool]
+Status = Literal["solved", "timeout", "cancelled", "invalid_start", "invalid_goal", "out_of_bounds"]
+
+JOINT_RESOLUTION = 0.05
+"""Default edge-checking step for a joint or a yaw coordinate, in radians."""
+TRANSLATION_RESOLUTION = 0.02
+"""Default edge-checking step for a base translation coordinate, in metres."""
+DEFAULT_SIMPLIFY_TIME = 0.1
+"""Default cap on path simplification, seconds (it usually converges well before)."""
+
+
+def default_resolution(base_dims: int, n_joints: int) -> tuple[float, ...]:
+    """Per-coordinate resolution for a configuration vector ``(base..., joints...)``.
+
+    Base layouts are those of :mod:`common.scene`: 3 = (x, y, yaw), 4 = (x, y, z, yaw).
+    """
+    base = {0: (), 3: (TRANSLATION_RESOLUTION,) * 2 + (JOINT_RESOLUTION,),
+            4: (TRANSLATION_RESOLUTION,) * 3 + (JOINT_RESOLUTION,)}[base_dims]
+    return base + (JOINT_RESOLUTION,) * n_joints
+
+
+@dataclass(frozen=True)
+class MotionResult:
+    """Outcome of one :func:`plan_motion` call.
+
+    ``path`` is the (simplified) list of waypoints from start to goal, empty unless ``solved``;
+    consecutive waypoints are joined by straight motions valid at the call's resolution.
+    ``checks`` counts validity checks made by the call; times are wall-clock seconds.
+    """
+
+    status: Status
+    path: tuple[Config, ...]
+    planner: str
+    planning_time: float
+    simplify_time: float
+    checks: int
+
+    @property
+    def solved(self) -> bool:
+        """Whether a collision-free path was found."""
+        return self.status == "solved"
+
+
+# -- edges ------------------------------------------------------------------------------------
+
+
+def segment_count(a: Sequence[float], b: Sequence[float], resolution: Sequence[float]) -> int:
+    """Number of steps ``n`` of the motion ``a -> b`` (see the module's resolution contract)."""
+    return max(1, math.ceil(max(abs(y - x) / r for x, y, r in zip(a, b, resolution)) - 1e-12))
+
+
+def _bisection_order(n: int) -> list[int]:
+    """Indices 1..n, the end ``n`` first, then midpoints of ever finer halvings."""
+    order = [n]
+    seen = {0, n}
+    queue = [(0, n)]
+    while queue:
+        next_queue = []
+        for lo, hi in queue:
+            if hi - lo < 2:
+                continue
+            mid = (lo + hi) // 2
+            if mid not in seen:
+                seen.add(mid)
+                order.append(mid)
+            next_queue += [(lo, mid), (mid, hi)]
+        queue = next_queue
+    return order
+
+
+_ORDER_CACHE: dict[int, list[int]] = {}
+
+
+def motion_is_valid(
+    a: Sequence[float], b: Sequence[float], is_valid: ValidityFn, resolution: Sequence[float]
+) -> bool:
+    """Whether the straight motion ``a -> b`` is valid (``a`` itself is assumed valid)."""
+    n = segment_count(a, b, resolution)
+    order = _ORDER_CACHE.get(n)
+    if order is None:
+        order = _bisection_order(n)
+        if n <= 4096:
+            _ORDER_CACHE[n] = order
+    delta = [y - x for x, y in zip(a, b)]
+    for i in order:
+        t = i / n
+        if not is_valid([x + d * t for x, d in zip(a, delta)]):
+            return False
+    return True
+
+
+def interpolate(path: Sequence[Sequence[float]], resolution: Sequence[float]) -> Iterator[Config]:
+    """Every state the resolution contract checks along ``path``, in order, endpoints included."""
+    if not path:
+        return
+    yield tuple(path[0])
+    for a, b in zip(path, path[1:]):
+        n = segment_count(a, b, resolution)
+        for i in range(1, n + 1):
+            t = i / n
+            yield tuple(x + (y - x) * t for x, y in zip(a, b))
+
+
+def path_is_valid(
+    path: Sequence[Sequence[float]], is_valid: ValidityFn, resolution: Sequence[float]
+) -> bool:
+    """Whether every state of :func:`interpolate` ``(path, resolution)`` is valid."""
+    return all(is_valid(q) for q in interpolate(path, resolution))
+
+
+# -- planning ---------------------------------------------------------------------------------
+
+
+class _Counter:
+    """Wraps the validity function to count calls (the count is part of the result)."""
+
+    __slots__ = ("fn", "n")
+
+    def __init__(self, fn: ValidityFn) -> None:
+        self.fn = fn
+        self.n = 0
+
+    def __call__(self, q: Sequence[float]) -> bool:
+        self.n += 1
+        return self.fn(q)
+
+
+def _make_motion_validator(si, dim: int, is_valid: ValidityFn, resolution: Sequence[float]):
+    class _MaxNormMotionValidator(ob.MotionValidator):
+        """OMPL motion validator implementing the module's resolution contract."""
+
+        def checkMotion(self, s1, s2, *_):  # noqa: N802 (OMPL's name)
+            a = [s1[i] for i in range(dim)]
+            b = [s2[i] for i in range(dim)]
+            return motion_is_valid(a, b, is_valid, resolution)
+
+    return _MaxNormMotionValidator(si)
+
+
+def _simplify(simplifier, path, stop: Callable[[], bool]) -> None:
+    """Shorten ``path`` in place with OMPL's vertex-to-vertex operations only.
+
+    ``reduceVertices`` and ``collapseCloseVertices`` only ever add edges between existing
+    vertices, each checked whole by the motion validator, so the result keeps the resolution
+    contract. OMPL's full ``simplify()`` does not: its shortcutting and B-spline steps cut edges at
+    interpolated points and keep the remainders unchecked, whose grid points were never checked
+    (measured: 2 of 50 cluttered-table paths then had colliding states at the stated resolution).
+    A fixed number of rounds (no time-dependent stopping unless the budget runs out) keeps seeded
+    calls reproducible.
+    """
+    if stop():
+        return
+    more = simplifier.reduceVertices(path)
+    if not stop():
+        simplifier.collapseCloseVertices(path)
+    rounds = 0
+    while more and rounds < 5 and not stop():
+        more = simplifier.reduceVertices(path)
+        rounds += 1
+
+
+def plan_motion(
+    start: Sequence[float],
+    goal: Sequence[float],
+    is_valid: ValidityFn,
+    limits: Limits,
+    *,
+    max_time: float,
+    seed: int,
+    planner: str = "RRTConnect",
+    resolution: Sequence[float] | None = None,
+    simplify: bool = True,
+    simplify_time: float = DEFAULT_SIMPLIFY_TIME,
+    try_direct: bool = True,
+    cancel: threading.Event | None = None,
+    planner_params: Mapping[str, str] | None = None,
+) -> MotionResult:
+    """Plan a valid path from ``start`` to ``goal`` within ``max_time`` seconds.
+
+    ``limits`` bounds each coordinate; ``resolution`` is the per-coordinate edge step (default:
+    :data:`JOINT_RESOLUTION` everywhere; pass :func:`default_resolution` for a robot with a base).
+    ``planner`` is the name of an ``ompl.geometric`` planner (``"RRTConnect"``, ``"RRT"``,
+    ``"BITstar"``, ``"PRM"``, ...) and ``planner_params`` its OMPL parameters (e.g.
+    ``{"range": "0.5"}``). See the module docstring for the resolution, seed, budget and
+    cancellation contracts.
+    """
+    t0 = time.perf_counter()
+    deadline = t0 + max_time
+    dim = len(limits)
+    res = tuple(resolution) if resolution is not None else (JOINT_RESOLUTION,) * dim
+    if len(start) != dim or len(goal) != dim or len(res) != dim:
+        raise ValueError(f"start, goal and resolution must have {dim} coordinates")
+    counter = _Counter(is_valid)
+    start, goal = tuple(map(float, start)), tuple(map(float, goal))
+
+    def result(status: Status, path=(), name=planner, t_plan=None, t_simp=0.0) -> MotionResult:
+        t_plan = time.perf_counter() - t0 if t_plan is None else t_plan
+        return MotionResult(status, tuple(path), name, t_plan, t_simp, counter.n)
+
+    for q in (start, goal):
+        if any(not lo - 1e-9 <= v <= hi + 1e-9 for v, (lo, hi) in zip(q, limits)):
+            return result("out_of_bounds")
+    if not counter(start):
+        return result("invalid_start")
+    if not counter(goal):
+        return result("invalid_goal")
+    if try_direct and motion_is_valid(start, goal, counter, res):
+        return result("solved", (start, goal), "direct")
+
+    def stop() -> bool:
+        return time.perf_counter() >= deadline or (cancel is not None and cancel.is_set())
+
+    ompl_support.reseed(seed)
+    space = ob.RealVectorStateSpace(dim)
+    bounds = ob.RealVectorBounds(dim)
+    for i, (lo, hi) in enumerate(limits):
+        bounds.setLow(i, lo)
+        bounds.setHigh(i, hi)
+    space.setBounds(bounds)
+    si = ob.SpaceInformation(space)
+    si.setStateValidityChecker(lambda s: counter([s[i] for i in range(dim)]))
+    validator = _make_motion_validator(si, dim, counter, res)
+    si.setMotionValidator(validator)
+    si.setup()
+    pdef = ob.ProblemDefinition(si)
+    s_start, s_goal = space.allocState(), space.allocState()
+    for i in range(dim):
+        s_start[i] = start[i]
+        s_goal[i] = goal[i]
+    pdef.setStartAndGoalStates(s_start, s_goal)
+    try:
+        algo = getattr(og, planner)(si)
+    except AttributeError:
+        raise ValueError(f"unknown OMPL geometric planner {planner!r}") from None
+    for key, value in (planner_params or {}).items():
+        if not algo.params().setParam(key, str(value)):
+            raise ValueError(f"planner {planner} has no parameter {key!r}")
+    algo.setProblemDefinition(pdef)
+    algo.setup()
+    ptc = ob.PlannerTerminationCondition(stop)
+    algo.solve(ptc)
+    t_plan = time.perf_counter() - t0
+    if not pdef.hasExactSolution():
+        status: Status = "cancelled" if cancel is not None and cancel.is_set() else "timeout"
+        return result(status, (), planner, t_plan)
+    path = pdef.getSolutionPath()
+    t_simp = 0.0
+    if simplify:
+        t1 = time.perf_counter()
+        simp_deadline = min(deadline, t1 + simplify_time)
+
+        def stop_simplify() -> bool:
+            return time.perf_counter() >= simp_deadline or (cancel is not None and cancel.is_set())
+
+        _simplify(og.PathSimplifier(si), path, stop_simplify)
+        t_simp = time.perf_counter() - t1
+    waypoints = [tuple(s[i] for i in range(dim)) for s in path.getStates()]
+    # OMPL paths start and end at copies of our states; keep the exact caller values.
+    waypoints[0], waypoints[-1] = start, goal
+    return result("solved", waypoints, planner, t_plan, t_simp)
