@@ -34,13 +34,17 @@ import signal
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS_DIR = REPO / "bench" / "results"
+if str(REPO / "bench") not in sys.path:
+    sys.path.insert(0, str(REPO / "bench"))
+from skdecide_ref.pddl_files import split_for_plado  # noqa: E402  (needs bench/ on the path)
 
 DEFAULT_PROBLEMS: tuple[str, ...] = (
     "ippc2008/triangle-tireworld/p01",
@@ -59,6 +63,7 @@ STAMP = "stamp"
 SKDECIDE = "skdecide-lrtdp"
 SOLVER_KEYS = {"stamp": STAMP, "skdecide": SKDECIDE}
 DEFAULT_TIMEOUT_S = {STAMP: 120.0, SKDECIDE: 300.0}
+STAMP_EXIT_TIMEOUT = 3  # coordinator.cli: a time limit reached
 # The keys both solvers print in their JSON line.
 CORE_KEYS = ("goal_probability", "expected_cost", "states_expanded", "time_s", "policy_size")
 
@@ -71,6 +76,9 @@ class Problem:
     domain: Path  # the folder's domain.pddl, or the problem file itself if it embeds it
     problem: Path
     optimum: float | None = None  # min expected cost from shared/ppddl/README.md, if known
+    # What the solvers are given: by default a normalised pair (see prepare_files).
+    solver_domain: Path | None = None
+    solver_problem: Path | None = None
 
 
 @dataclass
@@ -108,6 +116,7 @@ class Row:
     policy_size: int | None
     ratio: float | None = None  # reference time / our time (on our rows)
     ratio_text: str = ""  # also says ">x" / "<x" when one side timed out
+    agree: str | None = None  # on our rows: "yes" / "P only" / "NO" vs the reference
     error: str | None = None
     times_s: list[float] = field(default_factory=list)
 
@@ -154,6 +163,26 @@ def resolve_problem(spec: str, root: Path, optima: dict[str, float]) -> Problem:
     except ValueError:
         pid = spec
     return Problem(id=pid, domain=domain, problem=path, optimum=optima.get(pid))
+
+
+def prepare_files(prob: Problem, workdir: Path, mode: str) -> Problem:
+    """Choose the two files both solvers get.
+
+    ``mode == "split"`` (default): one file with the domain, one with the problem alone
+    (:func:`skdecide_ref.pddl_files.split_for_plado`). Why: several IPPC problem files embed
+    a domain that differs from the folder's domain.pddl (ippc2008/ex-blocksworld: the
+    embedded one lacks ``(not (= ?b1 ?b2))`` in put-on-block, the famous "put a block on
+    itself" bug), and solvers disagree about which one wins; with the split pair both solve
+    the same MDP (the folder's domain.pddl). ``mode == "original"``: the files as they are.
+    """
+    if mode == "split":
+        try:
+            d, p = split_for_plado(prob.domain, prob.problem, workdir / prob.id.replace("/", "__"))
+            return replace(prob, solver_domain=d, solver_problem=p)
+        except (OSError, ValueError) as e:
+            print(f"warning: {prob.id}: cannot split ({e}); giving the solvers the original files",
+                  file=sys.stderr)
+    return replace(prob, solver_domain=prob.domain, solver_problem=prob.problem)
 
 
 # --------------------------------------------------------------------------- running
@@ -233,16 +262,18 @@ def _error_summary(stderr: str, stdout: str, rc: int | None, memory_gb: float) -
 def solver_command(solver: str, prob: Problem, args: argparse.Namespace) -> list[str]:
     """The command line that runs ``solver`` on ``prob``."""
     if solver == STAMP:
-        cmd = [args.python, "-m", "coordinator.cli", "ssp", str(prob.domain), str(prob.problem)]
+        cmd = [args.python, "-m", "coordinator.cli", "ssp", str(prob.solver_domain), str(prob.solver_problem)]
         if args.horizon is not None:
             cmd += ["--horizon", str(args.horizon)]
         return cmd + ["--json"]
     if solver == SKDECIDE:
-        cmd = [args.python, "-m", "skdecide_ref", str(prob.domain), str(prob.problem), "--json"]
+        cmd = [args.python, "-m", "skdecide_ref", str(prob.solver_domain), str(prob.solver_problem), "--json"]
         cmd += ["--dead-end-cost", str(args.dead_end_cost), "--epsilon", str(args.skd_epsilon)]
         cmd += ["--heuristic", args.skd_heuristic]
         if args.skd_no_eval:
             cmd.append("--no-eval")
+        if args.skd_no_fix_plado:
+            cmd.append("--no-fix-plado")
         return cmd
     raise ValueError(f"unknown solver {solver!r}")
 
@@ -266,6 +297,10 @@ def run_once(solver: str, prob: Problem, args: argparse.Namespace, timeout_s: fl
         res.error = f"no answer within {timeout_s:g} s"
         return res
     obj = last_json_line(out)
+    if solver == STAMP and rc == STAMP_EXIT_TIMEOUT:
+        res.status = "timeout"
+        res.error = "stamp gave up (exit code 3): " + _error_summary(err, out, rc, args.memory_gb)
+        return res
     if rc != 0 or obj is None:
         res.error = _error_summary(err, out, rc, args.memory_gb)
         if rc == 0 and obj is None:
@@ -321,8 +356,27 @@ def aggregate(prob: Problem, solver: str, runs: list[RunResult]) -> Row:
     )
 
 
+def _close(a: float | None, b: float | None, rel: float) -> bool:
+    return a is not None and b is not None and abs(a - b) <= rel * max(1.0, abs(a), abs(b))
+
+
+def results_agree(ours: Row, ref: Row) -> str | None:
+    """``yes``: same goal probability (1e-6) and expected cost (0.1 %) as the reference;
+    ``P only``: same goal probability below 1 but another cost (legitimate: among the
+    policies of maximal goal probability LRTDP minimises cost *with* the dead-end penalty,
+    not the cost up to hopeless states); ``NO`` otherwise; None if either has no result."""
+    if ours.goal_probability is None or ref.goal_probability is None:
+        return None
+    if not _close(ours.goal_probability, ref.goal_probability, 1e-6):
+        return "NO"
+    if _close(ours.expected_cost, ref.expected_cost, 1e-3):
+        return "yes"
+    return "P only" if ours.goal_probability < 1 - 1e-9 else "NO"
+
+
 def add_ratios(rows: list[Row], timeouts: dict[str, float]) -> None:
-    """On our rows: reference time / our time (``>x`` or ``<x`` when one side timed out)."""
+    """On our rows: reference time / our time (``>x`` or ``<x`` when one side timed out),
+    and whether the results agree."""
     by = {(r.problem, r.solver): r for r in rows}
     for r in rows:
         if r.solver != STAMP:
@@ -330,6 +384,7 @@ def add_ratios(rows: list[Row], timeouts: dict[str, float]) -> None:
         ref = by.get((r.problem, SKDECIDE))
         if ref is None:
             continue
+        r.agree = results_agree(r, ref)
         ours_ok = r.status == "ok" and r.time_s
         ref_ok = ref.status == "ok" and ref.time_s
         if ours_ok and ref_ok:
@@ -345,7 +400,7 @@ def add_ratios(rows: list[Row], timeouts: dict[str, float]) -> None:
 
 COLUMNS = (
     "problem", "solver", "status", "goal_prob", "expected_cost", "optimum",
-    "states_expanded", "policy_size", "time_s", "ref/ours",
+    "states_expanded", "policy_size", "time_s", "ref/ours", "agree",
 )
 
 
@@ -366,6 +421,7 @@ def row_cells(r: Row) -> list[str]:
     return [
         r.problem, r.solver, status, _fmt(r.goal_probability, 6), cost, _fmt(r.optimum, 8),
         _fmt(r.states_expanded), _fmt(r.policy_size), _fmt(r.time_s, 4), r.ratio_text or "-",
+        r.agree or "-",
     ]
 
 
@@ -422,6 +478,8 @@ def environment_info(args: argparse.Namespace) -> dict[str, Any]:
             "dead_end_cost": args.dead_end_cost,
             "skd_epsilon": args.skd_epsilon,
             "skd_heuristic": args.skd_heuristic,
+            "skd_fix_plado": not args.skd_no_fix_plado,
+            "files": args.files,
         },
         "argv": args.argv,
     }
@@ -438,15 +496,21 @@ def write_markdown(path: Path, rows: list[Row], info: dict[str, Any]) -> None:
         f"plado {info['versions']['plado']}.",
         f"Repeats {s['repeat']} (medians), time limits {s['timeouts_s']} s, "
         f"dead-end cost {s['dead_end_cost']:g} (reference), LRTDP epsilon {s['skd_epsilon']:g}, "
-        f"heuristic {s['skd_heuristic']}.",
+        f"heuristic {s['skd_heuristic']}, plado patch {'on' if s['skd_fix_plado'] else 'off'}.",
         "",
         markdown_table(rows),
         "",
         "time_s: the solver's own time (parse + solve; for the reference without imports and "
         "without the policy evaluation). ref/ours: reference time / our time (>1: we are faster). "
         "`=` / `!=`: expected_cost matches the optimum of shared/ppddl/README.md within 0.1%. "
-        "The reference's expected_cost is LRTDP's value, which includes the dead-end cost times "
-        "the failure probability.",
+        "agree: our goal probability and expected cost match the reference's (1e-6, 0.1%); "
+        "`P only`: same goal probability below 1, other cost. "
+        "The reference's goal_prob and expected_cost are those of LRTDP's greedy policy, "
+        "evaluated exactly: cost until the goal or a state from which the policy cannot reach "
+        "it. LRTDP's own value (dead-end cost 500 times the failure probability included) is "
+        "`value` in ssp.json. Both solvers get the same two files: the folder's domain.pddl "
+        "and the problem alone (`--files`). The reference runs with a patch of plado 0.1.6's "
+        "outcome bug for conditional probabilistic effects unless `--skd-no-fix-plado`.",
     ]
     failures = [r for r in rows if r.error]
     if failures:
@@ -467,7 +531,7 @@ def write_figure(path: Path, rows: list[Row], timeouts: dict[str, float]) -> str
     problems = list(dict.fromkeys(r.problem for r in rows))
     solvers = list(dict.fromkeys(r.solver for r in rows))
     by = {(r.problem, r.solver): r for r in rows}
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(problems) + 2), 4.5))
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.8 * len(problems) + 2), 5.0))
     width = 0.8 / max(1, len(solvers))
     colors = {STAMP: "tab:blue", SKDECIDE: "tab:orange"}
     ok_times = [r.time_s for r in rows if r.status == "ok" and r.time_s]
@@ -492,14 +556,20 @@ def write_figure(path: Path, rows: list[Row], timeouts: dict[str, float]) -> str
                 ax.text(x, floor, r.status, rotation=90, ha="center", va="bottom", fontsize=7)
     ax.set_yscale("log")
     ax.set_xticks(range(len(problems)))
-    ax.set_xticklabels([p.replace("ippc", "").replace("/", "\n", 1) for p in problems], fontsize=7)
+    ax.set_xticklabels([p.removeprefix("ippc") for p in problems], fontsize=7, rotation=30, ha="right")
     ax.set_ylabel("time (s, log scale)")
     ax.set_title("SSP solve time: stamp vs scikit-decide LRTDP")
     handles = [Patch(color=colors.get(s_), label=s_) for s_ in solvers]
-    handles += [Patch(facecolor="none", edgecolor="gray", hatch="xx", label="timeout (limit)"),
-                Patch(color="lightgray", label="error")]
+    statuses = {r.status for r in rows}
+    if "timeout" in statuses:
+        handles.append(Patch(facecolor="none", edgecolor="gray", hatch="xx", label="timeout (at the limit)"))
+    if "unconverged" in statuses:
+        handles.append(Patch(facecolor="white", edgecolor="gray", hatch="//", label="unconverged"))
+    if statuses - {"ok", "timeout", "unconverged"}:
+        handles.append(Patch(color="lightgray", label="error"))
     ax.legend(handles=handles, fontsize=8)
-    ax.set_ylim(bottom=floor * 0.7)
+    tops = [r.time_s or 0.0 for r in rows] + [timeouts[r.solver] for r in rows if r.status == "timeout"]
+    ax.set_ylim(bottom=floor * 0.7, top=max(tops + [1.0]) * 4)
     ax.grid(axis="y", which="both", alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -535,10 +605,18 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--dead-end-cost", type=float, default=500.0,
                     help="reference: value of a dead end (terminal_value and heuristic)")
     ap.add_argument("--skd-epsilon", type=float, default=1e-4, help="reference: LRTDP epsilon")
-    ap.add_argument("--skd-heuristic", choices=["deadend", "zero"], default="deadend",
-                    help="reference: 'deadend' = dead-end cost at non-goal terminal states, else 0")
+    ap.add_argument("--skd-heuristic", choices=["zero", "deadend"], default="zero",
+                    help="reference: zero (default) or deadend = dead-end cost at non-goal terminal "
+                         "states, else 0 (same values, 20-40%% slower: terminal_value already covers them)")
     ap.add_argument("--skd-no-eval", action="store_true",
                     help="reference: skip the policy evaluation (no goal_probability)")
+    ap.add_argument("--skd-no-fix-plado", action="store_true",
+                    help="reference: do not patch plado 0.1.6's outcome bug for conditional "
+                         "probabilistic effects (bench/skdecide_ref/plado_fix.py)")
+    ap.add_argument("--files", choices=["split", "original"], default="split",
+                    help="what both solvers get: split = the domain (the folder's domain.pddl) and "
+                         "the problem alone, in two temp files; original = the files as they are "
+                         "(default: %(default)s)")
     ap.add_argument("--python", default=sys.executable,
                     help="interpreter for the solver subprocesses (default: this one)")
     ap.add_argument("--out", type=Path, default=RESULTS_DIR, help="results folder (default: bench/results)")
@@ -568,6 +646,27 @@ def main(argv: list[str] | None = None) -> int:
     except FileNotFoundError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    with tempfile.TemporaryDirectory(prefix="stamp-bench-ssp-") as tmp:
+        problems = [prepare_files(p, Path(tmp), args.files) for p in problems]
+        rows, all_runs = run_all(problems, args)
+    add_ratios(rows, args.timeouts)
+
+    print(text_table(rows))
+    args.out.mkdir(parents=True, exist_ok=True)
+    info = environment_info(args)
+    write_markdown(args.out / "ssp.md", rows, info)
+    (args.out / "ssp.json").write_text(json.dumps(
+        {"info": info, "rows": [asdict(r) for r in rows], "runs": [asdict(r) for r in all_runs]},
+        indent=2,
+    ) + "\n")
+    msg = write_figure(args.out / "ssp.png", rows, args.timeouts)
+    print(f"\nwrote {args.out / 'ssp.md'}, {args.out / 'ssp.json'}; {msg}")
+    print("command: " + " ".join(shlex.quote(a) for a in [sys.executable, __file__, *args.argv]))
+    return 0
+
+
+def run_all(problems: list[Problem], args: argparse.Namespace) -> tuple[list[Row], list[RunResult]]:
+    """Every (problem, solver) pair ``--repeat`` times, progress on stderr."""
     all_runs: list[RunResult] = []
     rows: list[Row] = []
     total = len(problems) * len(args.solver_list)
@@ -588,20 +687,7 @@ def main(argv: list[str] | None = None) -> int:
                     break  # a timeout or a crash will not get better by repeating it
             all_runs.extend(runs)
             rows.append(aggregate(prob, solver, runs))
-    add_ratios(rows, args.timeouts)
-
-    print(text_table(rows))
-    args.out.mkdir(parents=True, exist_ok=True)
-    info = environment_info(args)
-    write_markdown(args.out / "ssp.md", rows, info)
-    (args.out / "ssp.json").write_text(json.dumps(
-        {"info": info, "rows": [asdict(r) for r in rows], "runs": [asdict(r) for r in all_runs]},
-        indent=2,
-    ) + "\n")
-    msg = write_figure(args.out / "ssp.png", rows, args.timeouts)
-    print(f"\nwrote {args.out / 'ssp.md'}, {args.out / 'ssp.json'}; {msg}")
-    print("command: " + " ".join(shlex.quote(a) for a in [sys.executable, __file__, *args.argv]))
-    return 0
+    return rows, all_runs
 
 
 if __name__ == "__main__":

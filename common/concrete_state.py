@@ -10,7 +10,8 @@ Conventions (shared with PyBullet and the policy file):
 - positions are metres in the world frame; quaternions are ``(x, y, z, w)``;
 - ``objects`` holds the poses of the movable objects that are **not** held; the held object's pose
   follows from the robot configuration and the grasp, so storing it would be redundant;
-- a grasp is the pose of the object in the end-effector frame (``T_world_obj = T_world_ee * grasp``).
+- a grasp is the pose of the object in the end-effector frame:
+  ``T_world_obj = T_world_ee * grasp``.
 
 Canonical form (what "equal states" means when the coordinator merges policy-tree nodes):
 every float is snapped to a grid and compared as an integer count of grid steps:
@@ -250,7 +251,7 @@ class ConcreteState:
         )
 
     def canonical(self) -> ConcreteState:
-        """The grid representative: every float snapped; ``s.canonical().canonical() == s.canonical()``."""
+        """The grid representative: every float snapped, so ``canonical()`` is idempotent."""
         held = (
             None if self.held is None else HeldObject(self.held.name, self.held.grasp.canonical())
         )

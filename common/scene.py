@@ -53,7 +53,7 @@ class Sphere:
 
 @dataclass(frozen=True)
 class Urdf:
-    """A URDF file: a path relative to ``pybullet_data`` (e.g. ``"tray/traybox.urdf"``) or absolute."""
+    """A URDF file: a path relative to ``pybullet_data`` (``"tray/traybox.urdf"``) or absolute."""
 
     path: str
     scale: float = 1.0
@@ -270,7 +270,10 @@ def _body_to_plain(b: Body) -> dict:
 
 def _body_from_plain(d: Mapping) -> Body:
     return Body(
-        d["name"], shape_from_plain(d["shape"]), Pose.from_list(d["pose"]), d["movable"],
+        d["name"],
+        shape_from_plain(d["shape"]),
+        Pose.from_list(d["pose"]),
+        d["movable"],
         tuple(d["color"]),  # type: ignore[arg-type]
     )
 
@@ -284,13 +287,13 @@ def _robot_to_plain(r: RobotSpec) -> dict:
         "shape": None if r.shape is None else shape_to_plain(r.shape),
         "active_joints": list(r.active_joints),
         "fixed_joint_values": [list(kv) for kv in r.fixed_joint_values],
-        "joint_limits": None if r.joint_limits is None else [list(l) for l in r.joint_limits],
+        "joint_limits": None if r.joint_limits is None else [list(lim) for lim in r.joint_limits],
         "ee_link": r.ee_link,
         "gripper_links": list(r.gripper_links),
         "disabled_collisions": [list(p) for p in r.disabled_collisions],
         "self_collision": r.self_collision,
         "home": list(r.home),
-        "base_limits": [list(l) for l in r.base_limits],
+        "base_limits": [list(lim) for lim in r.base_limits],
         "platform": None if r.platform is None else shape_to_plain(r.platform),
         "platform_offset": r.platform_offset.to_list(),
         "color": list(r.color),
@@ -373,7 +376,10 @@ def panda_robot(
         base_pose=base_pose,
         urdf=Urdf("franka_panda/panda.urdf"),
         active_joints=PANDA_JOINTS,
-        fixed_joint_values=(("panda_finger_joint1", finger_width), ("panda_finger_joint2", finger_width)),
+        fixed_joint_values=(
+            ("panda_finger_joint1", finger_width),
+            ("panda_finger_joint2", finger_width),
+        ),
         ee_link="panda_grasptarget",
         gripper_links=PANDA_GRIPPER_LINKS,
         disabled_collisions=PANDA_DISABLED_COLLISIONS,

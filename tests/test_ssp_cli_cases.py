@@ -34,7 +34,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 CASES = Path(__file__).resolve().parent / "ssp_cases"
-TIMEOUT_S = 120
+TIMEOUT_S = 60  # every case here solves in well under a second
 ABS = 1e-6
 REQUIRED_KEYS = ("goal_probability", "expected_cost", "states_expanded", "time_s", "policy_size")
 
@@ -161,6 +161,12 @@ def test_unavoidable_dead_end_caps_goal_probability():
     check(solve("cliff-domain.pddl", "cliff-problem.pddl"), 0.7, 2.0)
 
 
+def test_unavoidable_dead_end_with_horizon():
+    # Same problem with 5 steps: walk + climb fit in 2, so nothing changes:
+    # P = 0.7, C = 2 (the fallen states are dead ends within any horizon).
+    check(solve("cliff-domain.pddl", "cliff-problem.pddl", horizon=5), 0.7, 2.0)
+
+
 def test_max_probability_beats_cheaper_risky_route():
     # shortcut: P = 0.9 (0.1 ditch, dead end), C = 1.
     # detour-1, detour-2, detour-3: P = 1, C = 3.
@@ -221,6 +227,16 @@ def test_horizon_too_short_makes_goal_unreachable():
 def test_horizon_equal_to_path_length_reaches_goal():
     # With 4 steps the 4-move path fits exactly: P = 1, C = 4.
     check(solve("chain-domain.pddl", "chain-problem.pddl", horizon=4), 1.0, 4.0)
+
+
+@pytest.mark.parametrize("horizon", [1, 2, 3, 4, 5, None])
+def test_goal_negating_a_permanent_atom_is_unreachable_at_every_horizon(horizon):
+    # (packed d) holds initially and no action deletes anything (pack only
+    # adds), so the goal (not (packed d)) can never hold: P = 0 for every
+    # horizon, and the initial state is already a dead end, so C = 0.
+    # (4 objects a, b, c, d: the reachable states are the 8 subsets of
+    # {a, b, c} packed, with d always packed.)
+    check(solve("sticky-domain.pddl", "sticky-problem.pddl", horizon=horizon), 0.0, 0.0)
 
 
 @pytest.mark.parametrize(

@@ -65,7 +65,7 @@ class CollisionChecker:
         self.world = world
         self.held = held
         self.margin = margin
-        self.checks = 0
+        self._count = [0]
         attach(world, held)
         self._set_config = make_config_setter(world)
         self._ignore = frozenset(world.bodies[n] for n in ignore)
@@ -80,6 +80,10 @@ class CollisionChecker:
             if b is not None
         )
         self._hold = self._make_hold(world, held)
+        self._check = self._make_check()
+        check = self._check
+        #: ``is_valid(q) == not checker(q)``: the validity function motion planners take.
+        self.is_valid: Callable[[Sequence[float]], bool] = lambda q: not check(q)
 
     @staticmethod
     def _make_hold(world: World, held: HeldObject | None) -> Callable[[], None] | None:
@@ -104,25 +108,36 @@ class CollisionChecker:
 
         return hold
 
+    def _make_check(self) -> Callable[[Sequence[float]], bool]:
+        """The hot path as one closure over local names (attribute lookups cost ~5%)."""
+        set_config, hold = self._set_config, self._hold
+        cid, queried, ignore = self.world.client, self._queried, self._ignore
+        threshold = -self.margin
+        detect, contacts = p.performCollisionDetection, p.getContactPoints
+        count = self._count
+
+        def check(q: Sequence[float]) -> bool:
+            count[0] += 1
+            set_config(q)
+            if hold is not None:
+                hold()
+            detect(physicsClientId=cid)
+            for body in queried:
+                for c in contacts(bodyA=body, physicsClientId=cid):
+                    if c[8] < threshold and (not ignore or c[2] not in ignore):
+                        return True
+            return False
+
+        return check
+
+    @property
+    def checks(self) -> int:
+        """Number of checks made so far (calls of the checker or of ``is_valid``)."""
+        return self._count[0]
+
     def __call__(self, q: Sequence[float]) -> bool:
         """``True`` if configuration ``q`` is in collision (see module docstring)."""
-        self.checks += 1
-        self._set_config(q)
-        if self._hold is not None:
-            self._hold()
-        cid = self.world.client
-        p.performCollisionDetection(physicsClientId=cid)
-        threshold = -self.margin
-        ignore = self._ignore
-        for body in self._queried:
-            for c in p.getContactPoints(bodyA=body, physicsClientId=cid):
-                if c[8] < threshold and (not ignore or c[2] not in ignore):
-                    return True
-        return False
-
-    def is_valid(self, q: Sequence[float]) -> bool:
-        """``not self(q)``: the validity function motion planners take."""
-        return not self(q)
+        return self._check(q)
 
     def contacts(self, q: Sequence[float]) -> list[Contact]:
         """All colliding pairs at ``q`` (deepest distance per link pair), for failure reasons.
@@ -158,7 +173,7 @@ class CollisionChecker:
         ]
 
     def colliding_bodies(self, q: Sequence[float]) -> frozenset[str]:
-        """Names of the obstacles (scene bodies other than the held object) in collision at ``q``."""
+        """Names of the obstacles (bodies other than the held object) in collision at ``q``."""
         held = None if self.held is None else self.held.name
         return frozenset(
             name

@@ -115,7 +115,10 @@ def iter_ik(
     if start is not None:
         q0 = list(start[n_base:])
     else:
-        q0 = [p.getJointState(robot.body, j, physicsClientId=world.client)[0] for j in robot.joint_indices]
+        q0 = [
+            p.getJointState(robot.body, j, physicsClientId=world.client)[0]
+            for j in robot.joint_indices
+        ]
     for attempt in range(max_attempts):
         if time.perf_counter() >= deadline:
             info["timeout"] = True
@@ -124,8 +127,15 @@ def iter_ik(
         if attempt > 0:
             q0 = [rng.uniform(lo, hi) for lo, hi in limits]
         joints, dp, da = _dls(
-            base, np.array(q0, dtype=float), target, limits, set_config, jacobian, iterations,
-            position_tol / 10.0, orientation_tol / 10.0,
+            base,
+            np.array(q0, dtype=float),
+            target,
+            limits,
+            set_config,
+            jacobian,
+            iterations,
+            position_tol / 10.0,
+            orientation_tol / 10.0,
         )
         if dp + da < info["position_error"] + info["orientation_error"]:
             info.update(position_error=dp, orientation_error=da)
@@ -260,9 +270,13 @@ def solve_ik(
     )
     q = next(solutions, None)
     if q is not None:
-        return IKResult("solved", q, stats["position_error"], stats["orientation_error"], stats["attempts"])
+        return IKResult(
+            "solved", q, stats["position_error"], stats["orientation_error"], stats["attempts"]
+        )
     if stats.get("timeout"):
         status: IKStatus = "timeout"
     else:
         status = "in_collision" if stats["reached"] else "unreachable"
-    return IKResult(status, None, stats["position_error"], stats["orientation_error"], stats["attempts"])
+    return IKResult(
+        status, None, stats["position_error"], stats["orientation_error"], stats["attempts"]
+    )

@@ -10,9 +10,12 @@ Contracts:
   ``n - 1`` evenly spaced states strictly between ``a`` and ``b`` are valid, with
   ``n = ceil(max_i |b_i - a_i| / resolution_i)``: no coordinate moves more than its resolution
   between two checked states (a max-norm step, unlike OMPL's default L2 fraction of the space
-  extent). :data:`DEFAULT_RESOLUTION` is 0.05 rad for joints (and for yaw) and 0.02 m for base
-  translation. States are checked in bisection order, so colliding edges fail early. The same rule
+  extent). The defaults are :data:`JOINT_RESOLUTION` (0.05 rad, joints and yaw) and
+  :data:`TRANSLATION_RESOLUTION` (0.02 m, base translation); see :func:`default_resolution`. States are checked in bisection order, so colliding edges fail early. The same rule
   is what :func:`path_is_valid` / :func:`interpolate` apply to a returned path.
+- **Coordinates are bounded reals.** Yaw is bounded to its limits and does not wrap: a motion
+  from 3.1 to -3.1 rad turns the long way round. (OMPL's SO2 would wrap, but then a straight
+  motion would no longer be the coordinate-wise interpolation that the policy file replays.)
 - **Direct path first.** If the straight motion start -> goal is valid the planner is not called
   (``MotionResult.planner == "direct"``), as caelan's ``birrt`` does.
 - **Budget.** ``max_time`` (seconds) bounds the whole call: planning, then simplification in
@@ -63,8 +66,11 @@ def default_resolution(base_dims: int, n_joints: int) -> tuple[float, ...]:
 
     Base layouts are those of :mod:`common.scene`: 3 = (x, y, yaw), 4 = (x, y, z, yaw).
     """
-    base = {0: (), 3: (TRANSLATION_RESOLUTION,) * 2 + (JOINT_RESOLUTION,),
-            4: (TRANSLATION_RESOLUTION,) * 3 + (JOINT_RESOLUTION,)}[base_dims]
+    base = {
+        0: (),
+        3: (TRANSLATION_RESOLUTION,) * 2 + (JOINT_RESOLUTION,),
+        4: (TRANSLATION_RESOLUTION,) * 3 + (JOINT_RESOLUTION,),
+    }[base_dims]
     return base + (JOINT_RESOLUTION,) * n_joints
 
 
@@ -118,6 +124,7 @@ def _bisection_order(n: int) -> list[int]:
 
 
 _ORDER_CACHE: dict[int, list[int]] = {}
+"""Memo of :func:`_bisection_order` by step count (a pure function: no behaviour depends on it)."""
 
 
 def motion_is_valid(
@@ -174,16 +181,29 @@ class _Counter:
         return self.fn(q)
 
 
-def _make_motion_validator(si, dim: int, is_valid: ValidityFn, resolution: Sequence[float]):
-    class _MaxNormMotionValidator(ob.MotionValidator):
-        """OMPL motion validator implementing the module's resolution contract."""
+class _MaxNormMotionValidator(ob.MotionValidator):
+    """OMPL motion validator implementing the module's resolution contract.
 
-        def checkMotion(self, s1, s2, *_):  # noqa: N802 (OMPL's name)
-            a = [s1[i] for i in range(dim)]
-            b = [s2[i] for i in range(dim)]
-            return motion_is_valid(a, b, is_valid, resolution)
+    Holds only Python callables and numbers, never an OMPL object, so no reference cycle through
+    C++ keeps it (or the world behind ``is_valid``) alive after the call.
+    """
 
-    return _MaxNormMotionValidator(si)
+    def __init__(self, si, dim: int, is_valid: ValidityFn, resolution: Sequence[float]) -> None:
+        super().__init__(si)
+        self.dim = dim
+        self.is_valid = is_valid
+        self.resolution = resolution
+
+    def checkMotion(self, s1, s2, *_):  # noqa: N802 (OMPL's name)
+        dim = self.dim
+        a = [s1[i] for i in range(dim)]
+        b = [s2[i] for i in range(dim)]
+        return motion_is_valid(a, b, self.is_valid, self.resolution)
+
+
+THREADED_PLANNERS = frozenset({"PRM", "PRMstar", "LazyPRM", "LazyPRMstar", "SPARS", "SPARStwo"})
+"""Planners that call the validity checker from a thread of their own. ``solve()`` keeps the GIL,
+so that thread waits for it forever: these are refused (measured: PRM deadlocks)."""
 
 
 def _simplify(simplifier, path, stop: Callable[[], bool]) -> None:
@@ -229,9 +249,9 @@ def plan_motion(
     ``limits`` bounds each coordinate; ``resolution`` is the per-coordinate edge step (default:
     :data:`JOINT_RESOLUTION` everywhere; pass :func:`default_resolution` for a robot with a base).
     ``planner`` is the name of an ``ompl.geometric`` planner (``"RRTConnect"``, ``"RRT"``,
-    ``"BITstar"``, ``"PRM"``, ...) and ``planner_params`` its OMPL parameters (e.g.
-    ``{"range": "0.5"}``). See the module docstring for the resolution, seed, budget and
-    cancellation contracts.
+    ``"BITstar"``, ``"KPIECE1"``, ...; not the :data:`THREADED_PLANNERS`) and ``planner_params``
+    its OMPL parameters (e.g. ``{"range": "0.5"}``). See the module docstring for the resolution,
+    seed, budget and cancellation contracts.
     """
     t0 = time.perf_counter()
     deadline = t0 + max_time
@@ -239,6 +259,10 @@ def plan_motion(
     res = tuple(resolution) if resolution is not None else (JOINT_RESOLUTION,) * dim
     if len(start) != dim or len(goal) != dim or len(res) != dim:
         raise ValueError(f"start, goal and resolution must have {dim} coordinates")
+    if planner in THREADED_PLANNERS:
+        raise ValueError(f"planner {planner} runs its own threads and deadlocks on the GIL")
+    if not hasattr(og, planner):
+        raise ValueError(f"unknown OMPL geometric planner {planner!r}")
     counter = _Counter(is_valid)
     start, goal = tuple(map(float, start)), tuple(map(float, goal))
 
@@ -268,7 +292,7 @@ def plan_motion(
     space.setBounds(bounds)
     si = ob.SpaceInformation(space)
     si.setStateValidityChecker(lambda s: counter([s[i] for i in range(dim)]))
-    validator = _make_motion_validator(si, dim, counter, res)
+    validator = _MaxNormMotionValidator(si, dim, counter, res)
     si.setMotionValidator(validator)
     si.setup()
     pdef = ob.ProblemDefinition(si)
@@ -277,10 +301,7 @@ def plan_motion(
         s_start[i] = start[i]
         s_goal[i] = goal[i]
     pdef.setStartAndGoalStates(s_start, s_goal)
-    try:
-        algo = getattr(og, planner)(si)
-    except AttributeError:
-        raise ValueError(f"unknown OMPL geometric planner {planner!r}") from None
+    algo = getattr(og, planner)(si)
     for key, value in (planner_params or {}).items():
         if not algo.params().setParam(key, str(value)):
             raise ValueError(f"planner {planner} has no parameter {key!r}")

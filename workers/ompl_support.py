@@ -2,15 +2,18 @@
 
 - OMPL prints through its own C++ output handler (the bindings cannot route it to Python
   ``logging``: ``OutputHandler`` has no Python constructor). Importing this module sets OMPL's
-  level to errors only (``LOG_ERROR``); :func:`set_ompl_log_level` changes it.
+  level to errors only (``LOG_ERROR``: no per-call "Info: RRTConnect: ..." lines);
+  :func:`set_ompl_log_level` changes it.
 - :func:`reseed` re-seeds OMPL's process-wide seed generator (see :mod:`workers.motion`).
-- At interpreter exit nanobind reports "nanobind: leaked N instances" for OMPL objects that are
-  still referenced from C++ (e.g. a Python motion validator owned by a ``SpaceInformation``). The
-  report is harmless (the process is ending) but would reach users' terminals, and the bindings do
-  not expose ``nanobind.set_leak_warnings``. :func:`silence_exit_leak_report` (called on import)
-  registers an ``atexit`` hook that runs after every other Python-level exit handler, collects
-  garbage, and points the process's stderr at ``/dev/null`` for the C-level shutdown that follows:
-  only output written after Python's own shutdown is lost.
+- At interpreter exit nanobind reports "nanobind: leaked N instances" for OMPL objects still
+  alive then, e.g. a Python subclass of an OMPL type kept in a module global while a C++ object
+  owns it too. It is harmless (the process is ending) but reaches users' terminals, and the
+  bindings do not expose ``nanobind.set_leak_warnings``. :mod:`workers.motion` keeps every OMPL
+  object local to one call, so it leaks nothing (tested). Entry points that want a guarantee
+  anyway (the worker process) call :func:`silence_exit_leak_report`: an ``atexit`` hook that
+  collects garbage and points the process's stderr at ``/dev/null`` for the rest of shutdown.
+  Register it first thing: ``atexit`` runs handlers last-in-first-out, so handlers registered
+  later still run (and print) before it; only output written after it is lost.
 """
 
 from __future__ import annotations
@@ -75,10 +78,7 @@ def silence_exit_leak_report() -> None:
     if _silenced:
         return
     _silenced = True
-    # atexit runs handlers last-registered-first: registering at import time, before the
-    # application's own handlers, makes this run after them.
     atexit.register(_quiet_shutdown)
 
 
 set_ompl_log_level("error")
-silence_exit_leak_report()

@@ -40,7 +40,12 @@ def _table_bodies(layout: TableLayout, *, pedestal: bool) -> list[Body]:
     floor_z = TABLE_TOP_Z - layout.table_height
     wood = (0.55, 0.4, 0.25, 1.0)
     bodies = [
-        Body("floor", Box((3.0, 3.0, 0.01)), Pose((0.0, 0.0, floor_z - 0.01)), color=(0.8, 0.8, 0.8, 1)),
+        Body(
+            "floor",
+            Box((3.0, 3.0, 0.01)),
+            Pose((0.0, 0.0, floor_z - 0.01)),
+            color=(0.8, 0.8, 0.8, 1),
+        ),
         Body("table", Box((hx, hy, t / 2)), Pose((cx, cy, TABLE_TOP_Z - t / 2)), color=wood),
     ]
     leg_h = (layout.table_height - t) / 2
@@ -49,7 +54,9 @@ def _table_bodies(layout: TableLayout, *, pedestal: bool) -> list[Body]:
         bodies.append(Body(f"table_leg{i}", Box((0.02, 0.02, leg_h)), Pose(pos), color=wood))
     dx, dy, dz = layout.divider_half
     bodies.append(
-        Body("divider", Box((dx, dy, dz)), Pose((cx, cy, TABLE_TOP_Z + dz)), color=(0.3, 0.3, 0.3, 1))
+        Body(
+            "divider", Box((dx, dy, dz)), Pose((cx, cy, TABLE_TOP_Z + dz)), color=(0.3, 0.3, 0.3, 1)
+        )
     )
     if pedestal:
         # Under the robot, 6 mm below its base link (whose hull dips 4 mm under its frame).

@@ -110,7 +110,9 @@ def build_world(scene: Scene, client: int) -> World:
     p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
     # Few positive-distance contact points (they cost Python tuples in every getContactPoints);
     # see CONTACT_BREAKING_THRESHOLD for why not zero.
-    p.setPhysicsEngineParameter(contactBreakingThreshold=CONTACT_BREAKING_THRESHOLD, physicsClientId=client)
+    p.setPhysicsEngineParameter(
+        contactBreakingThreshold=CONTACT_BREAKING_THRESHOLD, physicsClientId=client
+    )
     bodies: dict[str, int] = {}
     for body in scene.bodies:
         bid = _load_body(body, client)
@@ -266,7 +268,11 @@ def make_config_setter(world: World):
         reset_joints(body, joints, [[v] for v in q[n_base:]], physicsClientId=cid)
 
     if kind == "fixed":
-        return set_joints
+
+        def set_arm(q: Sequence[float]) -> None:  # no base: no slicing
+            reset_joints(body, joints, [[v] for v in q], physicsClientId=cid)
+
+        return set_arm
 
     def set_base_and_joints(q: Sequence[float]) -> None:
         if kind == "mobile":
@@ -334,7 +340,9 @@ def place_held(world: World, held: HeldObject) -> Pose:
     pos, orn = p.multiplyTransforms(
         ee.position, ee.orientation, held.grasp.position, held.grasp.orientation
     )
-    p.resetBasePositionAndOrientation(world.bodies[held.name], pos, orn, physicsClientId=world.client)
+    p.resetBasePositionAndOrientation(
+        world.bodies[held.name], pos, orn, physicsClientId=world.client
+    )
     return Pose(pos, orn)
 
 

@@ -21,9 +21,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("problem")
     ap.add_argument("--dead-end-cost", type=float, default=DEAD_END_COST)
     ap.add_argument("--epsilon", type=float, default=1e-4)
-    ap.add_argument("--heuristic", choices=["deadend", "zero"], default="deadend")
+    ap.add_argument("--heuristic", choices=["zero", "deadend"], default="zero")
     ap.add_argument("--time-budget", type=float, default=None, help="LRTDP's own budget, s")
     ap.add_argument("--no-eval", action="store_true", help="skip policy evaluation")
+    ap.add_argument("--no-fix-plado", action="store_true",
+                    help="run plado 0.1.6 as shipped (wrong on conditional probabilistic effects)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="skd-ppddl-") as tmp:
@@ -36,11 +38,12 @@ def main(argv: list[str] | None = None) -> int:
             heuristic=args.heuristic,
             time_budget_s=args.time_budget,
             evaluate=not args.no_eval,
+            fix_plado=not args.no_fix_plado,
         )
     # The C++ core logs to stdout too: keep our lines last and flushed.
     sys.stdout.flush()
     print(
-        f"status={res.status} value={res.expected_cost:.6f} "
+        f"status={res.status} value={res.value:.6f} expected_cost={res.expected_cost:.6f} "
         f"goal_probability={res.goal_probability} states={res.states_expanded} "
         f"time_s={res.time_s:.3f}",
         flush=True,

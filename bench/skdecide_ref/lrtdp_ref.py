@@ -10,15 +10,22 @@ Why these settings:
 * By default LRTDP gives a non-goal terminal state (a dead end: no applicable action) the
   value of the heuristic there, i.e. 0 with the default heuristic, so a policy that drives
   into a dead end looks *cheap* (triangle-tireworld p01 comes out at 1.5 instead of 6.25).
-  We pass ``terminal_value=lambda s: Value(cost=DEAD_END_COST)`` and, by default, a heuristic
-  that also returns ``DEAD_END_COST`` at non-goal terminal states (0 elsewhere). That is the
-  usual "fixed dead-end penalty" SSP (the penalty is 500 here), whose optimal policy maximises
-  the goal probability first whenever the penalty exceeds every cost-to-goal.
+  We always pass ``terminal_value=lambda s: Value(cost=DEAD_END_COST)``: that alone fixes it
+  in 1.1.1 (the C++ core then ignores the heuristic at terminal states). The heuristic is 0
+  by default; ``heuristic="deadend"`` also returns ``DEAD_END_COST`` at non-goal terminal
+  states, which gives the same values but costs 20-40 % more time (one more Python
+  ``is_terminal`` per new state). This is the usual "fixed dead-end penalty" SSP (500 here),
+  whose optimal policy maximises the goal probability first whenever the penalty exceeds
+  every cost-to-goal. A state with actions from which the goal is unreachable is *not* a
+  dead end to LRTDP: its policy wanders on until it reaches a terminal state, and that
+  wandering is part of ``policy_cost``.
 * plado reads exactly one ``define`` per file, so problem files that embed their domain are
   split first (:mod:`pddl_files`).
 * The domain costs every action 1 unless the PDDL has a ``total-cost`` fluent; the IPPC
   files use ``(reward)`` instead, so it is unit cost, like the reference values in
   shared/ppddl/README.md.
+* plado 0.1.6 gets outcome distributions wrong when an outcome mixes plain and conditional
+  effects (ex-blocksworld); :mod:`plado_fix` patches that one method (on by default).
 * Only LRTDP is used: scikit-decide's iLAO* and AO* crash once a dead end enters the
   solution graph.
 """
@@ -38,15 +45,20 @@ DEAD_END_COST: float = 500.0
 class LrtdpResult:
     """What one LRTDP run on one problem measured.
 
-    ``expected_cost`` is LRTDP's value of the initial state (dead ends count
-    ``dead_end_cost``); ``policy_cost`` is the expected cost the greedy policy accumulates
-    until it stops at a goal or a dead end (no penalty), so that
-    ``expected_cost ~= policy_cost + dead_end_cost * (1 - goal_probability)``.
+    ``value`` is LRTDP's value of the initial state (dead ends count ``dead_end_cost``);
+    ``policy_cost`` is the expected cost the greedy policy accumulates until it stops at a
+    goal or a dead end (a state without applicable action; no penalty), so that
+    ``value ~= policy_cost + dead_end_cost * (1 - goal_probability)``. ``expected_cost`` is
+    the expected cost until the goal or a state from which the policy cannot reach the goal
+    any more (what ``stamp ssp`` reports), or ``value`` if the policy was not evaluated.
+    The two differ only when the goal probability is below 1 and the policy keeps acting in
+    hopeless states (LRTDP does: to it, only a state without actions is a dead end).
     """
 
     status: str  # "ok", or "unconverged" if the initial state was not labelled solved
     goal_probability: float | None
     expected_cost: float
+    value: float
     policy_cost: float | None
     states_expanded: int  # states in LRTDP's search graph (get_nb_explored_states)
     solved_states: int
@@ -78,19 +90,27 @@ def dead_end_heuristic(dead_end_cost: float) -> Callable[[Any, Any], Any]:
     return h
 
 
+@dataclass
+class PolicyEval:
+    """Exact evaluation of a policy from the initial state."""
+
+    goal_probability: float
+    cost_to_termination: float  # until a goal or a state without applicable action
+    cost_to_hopeless: float  # until a goal or a state whose goal probability is 0
+    policy_size: int  # reachable non-terminal states with a policy entry
+    open_states: int  # reachable non-terminal states without one (counted as failures)
+
+
 def evaluate_policy(
     domain: Any,
     policy: dict[Any, tuple[Any, Any]],
     s0: Any,
     tol: float = 1e-12,
     max_sweeps: int = 100_000,
-) -> tuple[float, float, int, int]:
-    """Evaluate a greedy policy exactly on the states it reaches from ``s0``.
-
-    Returns ``(goal_probability, expected_cost_until_termination, policy_size, open)``,
-    where ``open`` counts reachable non-terminal states without a policy entry (counted as
-    failures with no further cost). Why: LRTDP's value mixes the dead-end penalty into the
-    cost; the goal probability has to be computed from the policy itself.
+) -> PolicyEval:
+    """Evaluate a greedy policy exactly (iterative, Gauss-Seidel) on the states it reaches
+    from ``s0``. Why: LRTDP's value mixes the dead-end penalty into the cost; the goal
+    probability and the cost have to be computed from the policy itself.
     """
     index: dict[Any, int] = {s0: 0}
     states: list[Any] = [s0]
@@ -143,7 +163,24 @@ def evaluate_policy(
             cost[k] = c_new
         if delta < tol:
             break
-    return prob[0], cost[0], len(order), n_open
+    # Cost until the goal or a state from which the policy can no longer reach it.
+    hopeless = [prob[k] <= 1e-12 for k in range(n)]
+    cost2 = [0.0] * n
+    live = [k for k in order if not hopeless[k]]
+    for _ in range(max_sweeps):
+        delta = 0.0
+        for k in live:
+            outs = succ[k]
+            assert outs is not None
+            c_new = 0.0
+            for j, p, c in outs:
+                c_new += p * (c + (0.0 if hopeless[j] else cost2[j]))
+            if abs(c_new - cost2[k]) > delta:
+                delta = abs(c_new - cost2[k])
+            cost2[k] = c_new
+        if delta < tol:
+            break
+    return PolicyEval(prob[0], cost[0], cost2[0], len(order), n_open)
 
 
 def solve_ppddl(
@@ -153,15 +190,18 @@ def solve_ppddl(
     *,
     dead_end_cost: float = DEAD_END_COST,
     epsilon: float = 1e-4,
-    heuristic: str = "deadend",
+    heuristic: str = "zero",
     time_budget_s: float | None = None,
     max_depth: int = 1000,
     evaluate: bool = True,
+    fix_plado: bool = True,
 ) -> LrtdpResult:
     """Solve one PPDDL problem with scikit-decide's LRTDP and measure it.
 
-    ``heuristic`` is ``"deadend"`` (see :func:`dead_end_heuristic`) or ``"zero"``;
-    ``terminal_value`` is always set to ``dead_end_cost``.
+    ``heuristic`` is ``"zero"`` or ``"deadend"`` (see :func:`dead_end_heuristic`);
+    ``terminal_value`` is always set to ``dead_end_cost``. ``fix_plado`` installs
+    :mod:`plado_fix` (plado 0.1.6 computes wrong outcome distributions for actions that mix
+    plain effects with conditional effects in probabilistic outcomes).
     """
     t_start = time.perf_counter()
     from skdecide import Value
@@ -169,6 +209,11 @@ def solve_ppddl(
     from skdecide.hub.solver.lrtdp import LRTDP
 
     from .pddl_files import split_for_plado
+
+    if fix_plado:
+        from . import plado_fix
+
+        plado_fix.apply()
 
     t_imported = time.perf_counter()
     dom_file, prob_file = split_for_plado(domain_path, problem_path, workdir)
@@ -205,6 +250,7 @@ def solve_ppddl(
         status=status,
         goal_probability=None,
         expected_cost=value,
+        value=value,
         policy_cost=None,
         states_expanded=int(solver.get_nb_explored_states()),
         solved_states=len(solved),
@@ -222,16 +268,18 @@ def solve_ppddl(
             "heuristic": heuristic,
             "max_depth": max_depth,
             "time_budget_s": time_budget_s,
+            "fix_plado": fix_plado,
             "import_time_s": t_imported - t_start,
         },
     )
     if evaluate:
         t0 = time.perf_counter()
         eval_domain = factory()
-        p_goal, c_pol, size, n_open = evaluate_policy(eval_domain, solver.get_policy(), s0)
-        result.goal_probability = p_goal
-        result.policy_cost = c_pol
-        result.policy_size = size
-        result.policy_open_states = n_open
+        ev = evaluate_policy(eval_domain, solver.get_policy(), s0)
+        result.goal_probability = ev.goal_probability
+        result.policy_cost = ev.cost_to_termination
+        result.expected_cost = ev.cost_to_hopeless
+        result.policy_size = ev.policy_size
+        result.policy_open_states = ev.open_states
         result.eval_time_s = time.perf_counter() - t0
     return result

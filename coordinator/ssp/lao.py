@@ -63,6 +63,11 @@ class SolveResult:
     def policy_size(self) -> int:
         return len(self.policy)
 
+    def action_for(self, state: int, steps_left: int | None = None) -> int | None:
+        """The policy's action in ``state`` (with ``steps_left`` when solved with a horizon), or None
+        where it stops: goal, dead end, horizon used up, or a state off the solution graph."""
+        return self.policy.get(state if self.horizon is None else (state, steps_left))
+
 
 @dataclass
 class _Node:
@@ -169,8 +174,8 @@ class LAOStar:
             qc += p * n.c
         return qp, qc
 
-    def _backup(self, key: Hashable, node: _Node) -> float:
-        """Bellman backup of one expanded node; returns the change of its value."""
+    def _backup(self, key: Hashable, node: _Node) -> tuple[float, float]:
+        """Bellman backup of one expanded node; returns the changes of its P and C."""
         best, bp, bc = -1, -1.0, INFINITY
         for i, t in enumerate(node.transitions):
             qp, qc = self._q(t)
@@ -183,9 +188,9 @@ class LAOStar:
                 self.nodes[member].p = bp
         if bp <= TIE:  # no way to the goal: a dead end, execution stops here
             bp, bc, best = 0.0, 0.0, -1
-        change = max(abs(bp - node.p), abs(bc - node.c) if bc < INFINITY and node.c < INFINITY else 0.0)
+        changes = (abs(bp - node.p), abs(bc - node.c) if bc < INFINITY and node.c < INFINITY else 0.0)
         node.p, node.c, node.best = bp, bc, best
-        return change
+        return changes
 
     # ----------------------------------------------------------------- search
     def solve(self, state: int, max_time: float = INFINITY) -> SolveResult:
@@ -196,9 +201,12 @@ class LAOStar:
         root = self.root_node(state)
         self._node(root)
         while True:
-            tips, residual = self._pass(root, deadline)
-            if tips == 0 and residual < EPSILON:
-                if not self._eliminate_traps(root):
+            tips, p_residual, c_residual = self._pass(root, deadline)
+            # A pass follows the greedy graph as its backups change it, so a pass that expanded
+            # nothing may still leave a tip in the final graph: look again before stopping.
+            if tips == 0 and p_residual < EPSILON and not self._has_tips(root):
+                # Probabilities have settled. Costs keep growing inside traps; collapse them.
+                if not self._eliminate_traps(root) and c_residual < EPSILON:
                     break
             if time.perf_counter() > deadline:
                 raise SolverTimeout(f"no convergence within {max_time:g} s")
@@ -206,18 +214,22 @@ class LAOStar:
         return SolveResult(root, node.p, node.c, self.greedy_policy(root), self.expanded - expanded_before,
                            time.perf_counter() - start, self.horizon)
 
-    def _pass(self, root: Hashable, deadline: float) -> tuple[int, float]:
-        """One iLAO* pass: depth-first over the greedy graph, expanding tips, backing up in post-order."""
+    def _pass(self, root: Hashable, deadline: float) -> tuple[int, float, float]:
+        """One iLAO* pass: depth-first over the greedy graph, expanding tips, backing up in post-order.
+
+        Returns the number of tips expanded and the largest changes of P and of C.
+        """
         nodes = self.nodes
         visited = {root}
         stack: list[tuple[Hashable, bool]] = [(root, False)]
         tips = 0
-        residual = 0.0
+        p_residual = c_residual = 0.0
         while stack:
             key, done = stack.pop()
             node = nodes[key]
             if done:
-                residual = max(residual, self._backup(key, node))
+                dp, dc = self._backup(key, node)
+                p_residual, c_residual = max(p_residual, dp), max(c_residual, dc)
                 continue
             if node.terminal:
                 continue
@@ -225,9 +237,8 @@ class LAOStar:
                 self._expand(key, node)
                 tips += 1
                 if node.terminal:
-                    residual = max(residual, 1.0)
                     continue
-                residual = max(residual, self._backup(key, node))
+                self._backup(key, node)
                 if tips % 4096 == 0 and time.perf_counter() > deadline:
                     raise SolverTimeout("time budget used up while expanding")
                 continue
@@ -237,7 +248,25 @@ class LAOStar:
                     if child not in visited:
                         visited.add(child)
                         stack.append((child, False))
-        return tips, residual
+        return tips, p_residual, c_residual
+
+    def _has_tips(self, root: Hashable) -> bool:
+        """Whether the greedy graph from ``root`` reaches a node not yet expanded."""
+        stack = [root]
+        seen = {root}
+        while stack:
+            node = self.nodes[stack.pop()]
+            if node.terminal:
+                continue
+            if node.transitions is None:
+                return True
+            if node.best < 0:
+                continue
+            for _, child in node.transitions[node.best][1]:
+                if child not in seen:
+                    seen.add(child)
+                    stack.append(child)
+        return False
 
     def greedy_policy(self, root: Hashable) -> dict[Hashable, int]:
         """The greedy solution graph from ``root``: node -> action index."""

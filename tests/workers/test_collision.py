@@ -7,7 +7,6 @@ import math
 import random
 
 import pybullet as p
-import pytest
 
 from common.concrete_state import HeldObject, Pose
 from workers.collision import PENETRATION_MARGIN, CollisionChecker
@@ -16,14 +15,16 @@ from workers.world import BASE_LINK, attach, ee_pose, object_pose, set_config
 
 
 def _checked_self_pairs(world) -> list[tuple[int, int]]:
-    """Link pairs the checker must test: all pairs with geometry, minus parent/child and disabled."""
+    """Link pairs the checker must test: pairs with geometry, minus parent/child and disabled."""
     body, cid = world.robot.body, world.client
     n = p.getNumJoints(body, physicsClientId=cid)
     parent = {j: p.getJointInfo(body, j, physicsClientId=cid)[16] for j in range(n)}
     index = world.robot.link_index
     disabled = {frozenset((index[a], index[b])) for a, b in world.robot.spec.disabled_collisions}
     with_geometry = [
-        link for link in range(BASE_LINK, n) if p.getCollisionShapeData(body, link, physicsClientId=cid)
+        link
+        for link in range(BASE_LINK, n)
+        if p.getCollisionShapeData(body, link, physicsClientId=cid)
     ]
     return [
         (a, b)
@@ -44,7 +45,9 @@ def _ground_truth(world, q, self_pairs, margin) -> bool:
             if c[8] < -margin:
                 return True
     for a, b in self_pairs:
-        for c in p.getClosestPoints(body, body, 0.0, linkIndexA=a, linkIndexB=b, physicsClientId=cid):
+        for c in p.getClosestPoints(
+            body, body, 0.0, linkIndexA=a, linkIndexB=b, physicsClientId=cid
+        ):
             if c[8] < -margin:
                 return True
     return False
@@ -123,7 +126,9 @@ def test_held_object_moves_with_the_gripper(table_world):
 def _above_divider(world):
     """A configuration with the gripper pointing down 6 cm above the divider's top."""
     target = Pose((0.6, 0.0, 0.36), (1.0, 0.0, 0.0, 0.0))
-    result = solve_ik(world, target, is_valid=CollisionChecker(world).is_valid, max_time=5.0, seed=0)
+    result = solve_ik(
+        world, target, is_valid=CollisionChecker(world).is_valid, max_time=5.0, seed=0
+    )
     assert result.solved
     return result.config
 

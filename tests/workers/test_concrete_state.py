@@ -85,7 +85,10 @@ def test_held_object_must_not_have_a_free_pose():
 def test_digest_is_stable_across_processes():
     # A literal: Python's hash() of str changes per process, the digest must not.
     state = ConcreteState.make(RobotConfig((0.0, 1.0)), {"red": Pose((1.0, 2.0, 3.0))})
-    assert state.digest() == ConcreteState.make(RobotConfig((0.0, 1.0)), {"red": Pose((1.0, 2.0, 3.0))}).digest()
+    assert (
+        state.digest()
+        == ConcreteState.make(RobotConfig((0.0, 1.0)), {"red": Pose((1.0, 2.0, 3.0))}).digest()
+    )
     assert len(state.digest()) == 32
 
 

@@ -18,8 +18,9 @@ def test_reachable_poses_within_a_millimetre(table_world, sample_free):
     for i in range(10):
         set_config(table_world, sample_free(checker, rng))
         target = ee_pose(table_world)
-        result = solve_ik(table_world, target, is_valid=checker.is_valid, max_time=5.0, seed=i,
-                          start=home)
+        result = solve_ik(
+            table_world, target, is_valid=checker.is_valid, max_time=5.0, seed=i, start=home
+        )
         assert result.solved, result
         set_config(table_world, result.config)
         dp, da = pose_error(ee_pose(table_world), target)
@@ -30,8 +31,9 @@ def test_reachable_poses_within_a_millimetre(table_world, sample_free):
 
 def test_unreachable_pose_is_reported(table_world):
     checker = CollisionChecker(table_world)
-    result = solve_ik(table_world, Pose((2.0, 0.0, 0.5)), is_valid=checker.is_valid,
-                      max_time=5.0, seed=0)
+    result = solve_ik(
+        table_world, Pose((2.0, 0.0, 0.5)), is_valid=checker.is_valid, max_time=5.0, seed=0
+    )
     assert result.status == "unreachable" and result.config is None
     assert result.position_error > 0.5
 
@@ -46,19 +48,26 @@ def test_pose_inside_an_obstacle_is_in_collision(table_world):
 def test_iter_ik_yields_distinct_solutions(table_world):
     checker = CollisionChecker(table_world)
     target = Pose((0.45, 0.35, 0.3), (1.0, 0.0, 0.0, 0.0))
-    solutions = list(iter_ik(table_world, target, is_valid=checker.is_valid, max_time=5.0, seed=1,
-                             max_attempts=10))
+    solutions = list(
+        iter_ik(
+            table_world, target, is_valid=checker.is_valid, max_time=5.0, seed=1, max_attempts=10
+        )
+    )
     assert len(solutions) >= 2
-    assert all(max(abs(a - b) for a, b in zip(s, t)) >= 1e-3
-               for i, s in enumerate(solutions) for t in solutions[:i])
+    assert all(
+        max(abs(a - b) for a, b in zip(s, t)) >= 1e-3
+        for i, s in enumerate(solutions)
+        for t in solutions[:i]
+    )
 
 
 def test_mobile_ik_keeps_the_base(mobile_world):
     checker = CollisionChecker(mobile_world)
     base = (-0.2, 0.0, 0.0)
     target = Pose((0.45, -0.35, 0.25), (1.0, 0.0, 0.0, 0.0))
-    result = solve_ik(mobile_world, target, is_valid=checker.is_valid, max_time=5.0, seed=0,
-                      base=base)
+    result = solve_ik(
+        mobile_world, target, is_valid=checker.is_valid, max_time=5.0, seed=0, base=base
+    )
     assert result.solved, result
     assert result.config[:3] == base
     set_config(mobile_world, result.config)

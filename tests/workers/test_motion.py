@@ -59,8 +59,9 @@ UNIT = ((0.0, 1.0), (0.0, 1.0))
 
 
 def test_plan_around_a_wall_and_simplify():
-    r = plan_motion((0.1, 0.1), (0.9, 0.1), _wall_2d(True), UNIT, max_time=5.0, seed=1,
-                    resolution=(0.01, 0.01))
+    r = plan_motion(
+        (0.1, 0.1), (0.9, 0.1), _wall_2d(True), UNIT, max_time=5.0, seed=1, resolution=(0.01, 0.01)
+    )
     assert r.solved and r.planner == "RRTConnect"
     assert r.path[0] == (0.1, 0.1) and r.path[-1] == (0.9, 0.1)
     assert path_is_valid(r.path, _wall_2d(True), (0.01, 0.01))
@@ -72,26 +73,51 @@ def test_direct_path_skips_the_planner():
     assert r.solved and r.planner == "direct" and r.path == ((0.1, 0.1), (0.3, 0.9))
 
 
-def test_same_seed_same_path_other_seed_other_path():
-    kw = dict(max_time=5.0, resolution=(0.01, 0.01), simplify=False)
+@pytest.mark.parametrize("simplify", [False, True])
+def test_same_seed_same_path_other_seed_other_path(simplify):
+    kw = dict(max_time=5.0, resolution=(0.01, 0.01), simplify=simplify)
     a = plan_motion((0.1, 0.1), (0.9, 0.1), _wall_2d(True), UNIT, seed=7, **kw)
+    # Other OMPL objects created in between must not change what seed 7 gives.
+    plan_motion((0.1, 0.1), (0.9, 0.1), _wall_2d(True), UNIT, seed=99, **kw)
     b = plan_motion((0.1, 0.1), (0.9, 0.1), _wall_2d(True), UNIT, seed=7, **kw)
     c = plan_motion((0.1, 0.1), (0.9, 0.1), _wall_2d(True), UNIT, seed=8, **kw)
     assert a.solved and a.path == b.path and a.path != c.path
 
 
-@pytest.mark.parametrize("planner", ["RRT", "BITstar", "PRM", "KPIECE1"])
+@pytest.mark.parametrize("planner", ["RRT", "BITstar", "KPIECE1", "RRTstar"])
 def test_planner_by_name(planner):
-    r = plan_motion((0.1, 0.1), (0.9, 0.1), _wall_2d(True), UNIT, max_time=2.0, seed=3,
-                    planner=planner, resolution=(0.01, 0.01))
+    r = plan_motion(
+        (0.1, 0.1),
+        (0.9, 0.1),
+        _wall_2d(True),
+        UNIT,
+        max_time=0.5,
+        seed=3,
+        planner=planner,
+        resolution=(0.01, 0.01),
+    )
     assert r.solved and r.planner == planner
     assert path_is_valid(r.path, _wall_2d(True), (0.01, 0.01))
 
 
+def test_threaded_planner_is_refused_not_deadlocked():
+    with pytest.raises(ValueError, match="threads"):
+        plan_motion(
+            (0.1, 0.1), (0.9, 0.1), _wall_2d(True), UNIT, max_time=1.0, seed=0, planner="PRM"
+        )
+
+
 def test_unknown_planner_is_an_error():
     with pytest.raises(ValueError, match="unknown OMPL"):
-        plan_motion((0.1, 0.1), (0.9, 0.1), _wall_2d(True), UNIT, max_time=1.0, seed=0,
-                    planner="NoSuchPlanner")
+        plan_motion(
+            (0.1, 0.1),
+            (0.9, 0.1),
+            _wall_2d(True),
+            UNIT,
+            max_time=1.0,
+            seed=0,
+            planner="NoSuchPlanner",
+        )
 
 
 def test_impossible_query_times_out_within_budget():
@@ -105,23 +131,31 @@ def test_cancel_event_stops_planning():
     cancel = threading.Event()
     threading.Timer(0.2, cancel.set).start()
     t0 = time.perf_counter()
-    r = plan_motion((0.1, 0.1), (0.9, 0.1), _wall_2d(False), UNIT, max_time=30.0, seed=0,
-                    cancel=cancel)
+    r = plan_motion(
+        (0.1, 0.1), (0.9, 0.1), _wall_2d(False), UNIT, max_time=30.0, seed=0, cancel=cancel
+    )
     assert r.status == "cancelled"
     assert time.perf_counter() - t0 < 1.0
 
 
 def test_invalid_endpoints_are_reported():
     wall = _wall_2d(True)
-    assert plan_motion((0.5, 0.1), (0.9, 0.1), wall, UNIT, max_time=1, seed=0).status == "invalid_start"
-    assert plan_motion((0.1, 0.1), (0.5, 0.1), wall, UNIT, max_time=1, seed=0).status == "invalid_goal"
-    assert plan_motion((0.1, 0.1), (1.5, 0.1), wall, UNIT, max_time=1, seed=0).status == "out_of_bounds"
+    assert (
+        plan_motion((0.5, 0.1), (0.9, 0.1), wall, UNIT, max_time=1, seed=0).status
+        == "invalid_start"
+    )
+    assert (
+        plan_motion((0.1, 0.1), (0.5, 0.1), wall, UNIT, max_time=1, seed=0).status == "invalid_goal"
+    )
+    assert (
+        plan_motion((0.1, 0.1), (1.5, 0.1), wall, UNIT, max_time=1, seed=0).status
+        == "out_of_bounds"
+    )
 
 
 # -- real robots in real PyBullet worlds -----------------------------------------------------------
 
 
-@pytest.mark.slow
 def test_panda_cluttered_table_success_rate(table_world, sample_free):
     """50 seeded queries between random collision-free configurations; a success is a path found
     within the 10 s budget whose every state at the stated resolution is collision-free."""
@@ -131,8 +165,15 @@ def test_panda_cluttered_table_success_rate(table_world, sample_free):
     n, successes, failures = 50, 0, []
     for i in range(n):
         start, goal = sample_free(checker, rng), sample_free(checker, rng)
-        r = plan_motion(start, goal, checker.is_valid, table_world.robot.limits, max_time=10.0,
-                        seed=i, resolution=resolution)
+        r = plan_motion(
+            start,
+            goal,
+            checker.is_valid,
+            table_world.robot.limits,
+            max_time=10.0,
+            seed=i,
+            resolution=resolution,
+        )
         if r.solved and path_is_valid(r.path, checker.is_valid, resolution):
             successes += 1
         else:
@@ -150,15 +191,18 @@ def test_panda_plan_with_a_held_object(table_world, sample_free):
         resolution = (JOINT_RESOLUTION,) * 7
         for i in range(5):
             start, goal = sample_free(checker, rng), sample_free(checker, rng)
-            r = plan_motion(start, goal, checker.is_valid, table_world.robot.limits,
-                            max_time=10.0, seed=i)
+            r = plan_motion(
+                start, goal, checker.is_valid, table_world.robot.limits, max_time=10.0, seed=i
+            )
             assert r.solved and path_is_valid(r.path, checker.is_valid, resolution)
     finally:
         attach(table_world, None)
         import pybullet as p
 
         p.resetBasePositionAndOrientation(
-            table_world.bodies[name], start_pose.position, start_pose.orientation,
+            table_world.bodies[name],
+            start_pose.position,
+            start_pose.orientation,
             physicsClientId=table_world.client,
         )
 
@@ -167,9 +211,11 @@ def test_uav_plans_through_the_window(uav_world, sample_free):
     checker = CollisionChecker(uav_world)
     resolution = default_resolution(4, 0)
     limits = uav_world.robot.limits
-    start, goal = (-2.0, -2.0, 1.0, 0.0), (2.0, 2.0, 1.0, 1.0)  # either side of the wall
-    r = plan_motion(start, goal, checker.is_valid, limits, max_time=10.0, seed=0,
-                    resolution=resolution)
+    start, goal = (-2.0, -2.0, 1.0, 0.0), (-2.0, 2.0, 1.0, 0.5)  # either side of the wall
+    assert not checker(start) and not checker(goal)
+    r = plan_motion(
+        start, goal, checker.is_valid, limits, max_time=10.0, seed=0, resolution=resolution
+    )
     assert r.solved and r.planner == "RRTConnect"
     assert path_is_valid(r.path, checker.is_valid, resolution)
     crossing = [q for q in interpolate(r.path, resolution) if abs(q[1]) < 0.05]
@@ -177,7 +223,9 @@ def test_uav_plans_through_the_window(uav_world, sample_free):
     rng = random.Random(3)
     for i in range(10):
         a, b = sample_free(checker, rng), sample_free(checker, rng)
-        r = plan_motion(a, b, checker.is_valid, limits, max_time=10.0, seed=i, resolution=resolution)
+        r = plan_motion(
+            a, b, checker.is_valid, limits, max_time=10.0, seed=i, resolution=resolution
+        )
         assert r.solved and path_is_valid(r.path, checker.is_valid, resolution)
 
 
@@ -188,5 +236,7 @@ def test_mobile_panda_plans_base_and_arm(mobile_world, sample_free):
     rng = random.Random(4)
     for i in range(5):
         a, b = sample_free(checker, rng), sample_free(checker, rng)
-        r = plan_motion(a, b, checker.is_valid, limits, max_time=10.0, seed=i, resolution=resolution)
+        r = plan_motion(
+            a, b, checker.is_valid, limits, max_time=10.0, seed=i, resolution=resolution
+        )
         assert r.solved and path_is_valid(r.path, checker.is_valid, resolution)
