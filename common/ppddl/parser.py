@@ -65,8 +65,13 @@ def load(paths: Iterable[str | Path]) -> ParsedFiles:
     problem_expr, problem_path = problems[0]
     wanted = _problem_domain_name(problem_expr)
     matching = [d for d in domains if _define_name(d[0]) == wanted]
-    # A domain written in the problem's own file wins over one of the same name elsewhere.
-    matching.sort(key=lambda d: d[1] != problem_path)
+    # A domain given in a file of its own wins over a copy embedded in the problem file (the
+    # ippc2008 ex-blocksworld problems embed an older copy); to use the embedded one, pass the
+    # problem file alone (as the ippc2006 pitchcatch problems need).
+    matching.sort(key=lambda d: d[1] == problem_path)
+    if len(matching) > 1:
+        log.info("%s: using domain '%s' from %s, not the copy in %s", problem_expr.location, wanted,
+                 matching[0][1], problem_path)
     if not matching:
         names = ", ".join(sorted(_define_name(d[0]) for d in domains))
         raise PPDDLError(f"problem is for domain '{wanted}', but the files define only: {names}", problem_expr.location)

@@ -174,8 +174,9 @@ class LAOStar:
             qc += p * n.c
         return qp, qc
 
-    def _backup(self, key: Hashable, node: _Node) -> tuple[float, float]:
-        """Bellman backup of one expanded node; returns the changes of its P and C."""
+    def _backup(self, key: Hashable, node: _Node) -> tuple[float, float, bool]:
+        """Bellman backup of one expanded node; returns the changes of its P and C, and whether
+        its greedy action changed."""
         best, bp, bc = -1, -1.0, INFINITY
         for i, t in enumerate(node.transitions):
             qp, qc = self._q(t)
@@ -188,7 +189,8 @@ class LAOStar:
                 self.nodes[member].p = bp
         if bp <= TIE:  # no way to the goal: a dead end, execution stops here
             bp, bc, best = 0.0, 0.0, -1
-        changes = (abs(bp - node.p), abs(bc - node.c) if bc < INFINITY and node.c < INFINITY else 0.0)
+        changes = (abs(bp - node.p), abs(bc - node.c) if bc < INFINITY and node.c < INFINITY else 0.0,
+                   best != node.best)
         node.p, node.c, node.best = bp, bc, best
         return changes
 
@@ -201,12 +203,14 @@ class LAOStar:
         root = self.root_node(state)
         self._node(root)
         while True:
-            tips, p_residual, c_residual = self._pass(root, deadline)
+            tips, p_residual, c_residual, switched = self._pass(root, deadline)
             # A pass follows the greedy graph as its backups change it, so a pass that expanded
             # nothing may still leave a tip in the final graph: look again before stopping.
             if tips == 0 and p_residual < EPSILON and not self._has_tips(root):
                 # Probabilities have settled. Costs keep growing inside traps; collapse them.
-                if not self._eliminate_traps(root) and c_residual < EPSILON:
+                # An action switch between equal values can bring unvisited nodes into the greedy
+                # graph: converged only when a pass changes neither values nor actions.
+                if not self._eliminate_traps(root) and c_residual < EPSILON and not switched:
                     break
             if time.perf_counter() > deadline:
                 raise SolverTimeout(f"no convergence within {max_time:g} s")
@@ -214,22 +218,25 @@ class LAOStar:
         return SolveResult(root, node.p, node.c, self.greedy_policy(root), self.expanded - expanded_before,
                            time.perf_counter() - start, self.horizon)
 
-    def _pass(self, root: Hashable, deadline: float) -> tuple[int, float, float]:
+    def _pass(self, root: Hashable, deadline: float) -> tuple[int, float, float, bool]:
         """One iLAO* pass: depth-first over the greedy graph, expanding tips, backing up in post-order.
 
-        Returns the number of tips expanded and the largest changes of P and of C.
+        Returns the number of tips expanded, the largest changes of P and of C, and whether a
+        greedy action changed.
         """
         nodes = self.nodes
         visited = {root}
         stack: list[tuple[Hashable, bool]] = [(root, False)]
         tips = 0
         p_residual = c_residual = 0.0
+        switched = False
         while stack:
             key, done = stack.pop()
             node = nodes[key]
             if done:
-                dp, dc = self._backup(key, node)
+                dp, dc, changed = self._backup(key, node)
                 p_residual, c_residual = max(p_residual, dp), max(c_residual, dc)
+                switched = switched or changed
                 continue
             if node.terminal:
                 continue
@@ -248,7 +255,7 @@ class LAOStar:
                     if child not in visited:
                         visited.add(child)
                         stack.append((child, False))
-        return tips, p_residual, c_residual
+        return tips, p_residual, c_residual, switched
 
     def _has_tips(self, root: Hashable) -> bool:
         """Whether the greedy graph from ``root`` reaches a node not yet expanded."""
