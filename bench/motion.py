@@ -148,8 +148,9 @@ def _baseline_functions(world: World):
     return pp, distance_fn, sample_fn, extend_fn, collision_fn
 
 
-def _birrt_timed(pp_planners, start, goal, distance_fn, sample_fn, extend_fn, collision_fn,
-                 max_time: float):
+def _birrt_timed(
+    pp_planners, start, goal, distance_fn, sample_fn, extend_fn, collision_fn, max_time: float
+):
     """pybullet-planning's ``birrt`` step by step (``random_restarts`` with ``rrt_connect``, its
     defaults), so that its smoothing can be timed apart. Returns (path or None, smoothing s)."""
     check_direct, rrt_connect, smooth_path, restarts, smooth = pp_planners
@@ -163,13 +164,19 @@ def _birrt_timed(pp_planners, start, goal, distance_fn, sample_fn, extend_fn, co
         remaining = max_time - (time.perf_counter() - t0)
         if remaining <= 0:
             break
-        path = rrt_connect(start, goal, distance_fn, sample_fn, extend_fn, collision_fn,
-                           max_time=remaining)
+        path = rrt_connect(
+            start, goal, distance_fn, sample_fn, extend_fn, collision_fn, max_time=remaining
+        )
         if path is None:
             continue
         t1 = time.perf_counter()
-        path = smooth_path(path, extend_fn, collision_fn, max_smooth_iterations=smooth,
-                           max_time=max(0.0, max_time - (t1 - t0)))
+        path = smooth_path(
+            path,
+            extend_fn,
+            collision_fn,
+            max_smooth_iterations=smooth,
+            max_time=max(0.0, max_time - (t1 - t0)),
+        )
         return path, time.perf_counter() - t1
     return None, 0.0
 
@@ -197,8 +204,9 @@ def run_baseline(world: World, queries, max_time: float) -> tuple[list[QueryResu
         np.random.seed(i)
         checks[0] = 0
         t0, c0 = time.perf_counter(), time.process_time()
-        path, smoothing = _birrt_timed(planners, start, goal, distance_fn, sample_fn, extend_fn,
-                                       counted, max_time)
+        path, smoothing = _birrt_timed(
+            planners, start, goal, distance_fn, sample_fn, extend_fn, counted, max_time
+        )
         total, cpu = time.perf_counter() - t0, time.process_time() - c0
         ok = path is not None and path_is_valid(
             [tuple(q) for q in path], checker.is_valid, resolution

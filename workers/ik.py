@@ -8,8 +8,10 @@ then also covers the held object). The first attempt starts from the robot's cur
 its base where ``base`` says: choosing a base pose is a generator's job, not IK's.
 
 The solver is our own damped least squares on PyBullet's ``calculateJacobian`` (position and
-orientation, clamped to the joint limits): ``calculateInverseKinematics`` was measured to stop
-centimetres short of reachable targets from random starts (2/3 converged even unclamped).
+orientation, clamped to the joint limits). PyBullet's ``calculateInverseKinematics`` was measured
+first: with the joint-limit (null-space) arguments it reached 0 of 50 reachable Panda targets
+within 1 mm (errors of 1-5 cm), and without them, iterated, 20 of 30. This solver reaches 50 of 50
+(about 30 ms each, most on the first attempt).
 
 The result says why it failed (``unreachable``: no attempt got within tolerance; ``in_collision``:
 some did, but every such configuration was invalid; ``timeout``), which is what a refiner turns

@@ -11,8 +11,9 @@ Contracts:
   ``n = ceil(max_i |b_i - a_i| / resolution_i)``: no coordinate moves more than its resolution
   between two checked states (a max-norm step, unlike OMPL's default L2 fraction of the space
   extent). The defaults are :data:`JOINT_RESOLUTION` (0.05 rad, joints and yaw) and
-  :data:`TRANSLATION_RESOLUTION` (0.02 m, base translation); see :func:`default_resolution`. States are checked in bisection order, so colliding edges fail early. The same rule
-  is what :func:`path_is_valid` / :func:`interpolate` apply to a returned path.
+  :data:`TRANSLATION_RESOLUTION` (0.02 m, base translation); see :func:`default_resolution`.
+  States are checked in bisection order, so colliding edges fail early. The same rule is what
+  :func:`path_is_valid` / :func:`interpolate` apply to a returned path.
 - **Coordinates are bounded reals.** Yaw is bounded to its limits and does not wrap: a motion
   from 3.1 to -3.1 rad turns the long way round. (OMPL's SO2 would wrap, but then a straight
   motion would no longer be the coordinate-wise interpolation that the policy file replays.)

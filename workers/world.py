@@ -349,14 +349,26 @@ def place_held(world: World, held: HeldObject) -> Pose:
 def set_state(world: World, state: ConcreteState) -> None:
     """Load a concrete state: robot configuration, free object poses, held object.
 
-    Flags are the domain's business (e.g. a refiner may hide a crushed can); they are ignored here.
+    Every movable body ends up where ``state`` says, whatever the world held before (worlds are
+    reused across jobs): at its pose in ``state.objects``, in the gripper if it is the held
+    object, else back at its scene pose. Flags are the domain's business (e.g. a refiner may hide
+    a crushed can); they are ignored here.
     """
     spec = world.robot.spec
     set_config(world, spec.vector_from_config(state.robot))
-    for name, pose in state.objects:
-        p.resetBasePositionAndOrientation(
-            world.bodies[name], pose.position, pose.orientation, physicsClientId=world.client
-        )
+    poses = dict(state.objects)
+    unknown = set(poses) - set(world.scene.movable_names)
+    if unknown:
+        raise ValueError(f"not movable bodies of this scene: {sorted(unknown)}")
+    for body in world.scene.bodies:
+        if body.movable and (state.held is None or body.name != state.held.name):
+            pose = poses.get(body.name, body.pose)
+            p.resetBasePositionAndOrientation(
+                world.bodies[body.name],
+                pose.position,
+                pose.orientation,
+                physicsClientId=world.client,
+            )
     attach(world, state.held)
 
 

@@ -185,3 +185,63 @@ def test_uav_collides_with_the_wall_not_in_the_window(uav_world):
     assert not checker((1.0, 0.0, 1.4, 0.0))  # in the window
     assert checker((1.0, 0.0, 0.95, 0.0))  # in the window, but low: hits its sill
     assert checker((-2.0, -2.0, 0.2, 0.0)) is False  # lowest allowed altitude clears the floor
+
+
+def test_urdf_bodies_from_pybullet_data_are_obstacles():
+    from common.scene import Body, Scene, Sphere, Urdf, panda_robot
+    from workers.world import build_world, connect
+
+    scene = Scene(
+        (
+            Body("table", Urdf("table/table.urdf"), Pose((1.2, 0.0, -0.65))),
+            Body("cube", Urdf("cube_small.urdf"), Pose((0.0, -0.6, 0.5)), movable=True),
+            Body("ball", Sphere(0.05), Pose((0.0, 0.6, 0.5)), movable=True),
+        ),
+        panda_robot(),
+    )
+    client = connect()
+    try:
+        world = build_world(scene, client)
+        checker = CollisionChecker(world)
+        home = scene.robot.home
+        assert not checker(home)
+        set_config(world, home)
+        hand = p.getLinkState(
+            world.robot.body,
+            world.robot.link_index["panda_hand"],
+            computeForwardKinematics=True,
+            physicsClientId=client,
+        )
+        p.resetBasePositionAndOrientation(
+            world.bodies["cube"], hand[4], (0, 0, 0, 1), physicsClientId=client
+        )  # the cube into the hand
+        assert checker(home) and checker.colliding_bodies(home) == {"cube"}
+        assert not CollisionChecker(world, ignore=("cube",))(home)
+    finally:
+        p.disconnect(client)
+
+
+def test_set_state_puts_every_movable_body_where_the_state_says(table_world):
+    from common.concrete_state import ConcreteState, RobotConfig
+    from workers.world import set_state
+
+    home = RobotConfig(table_world.scene.robot.home)
+    moved = Pose((0.5, 0.4, 0.3))
+    try:
+        set_state(
+            table_world,
+            ConcreteState.make(
+                home, {"box03": moved}, held=HeldObject("box04", Pose((0, 0, 0.02)))
+            ),
+        )
+        assert math.dist(object_pose(table_world, "box03").position, moved.position) < 1e-9
+        ee = ee_pose(table_world)
+        assert math.dist(object_pose(table_world, "box04").position, ee.position) < 0.03
+        # A state that does not mention them puts them back at their scene poses.
+        set_state(table_world, ConcreteState.make(home))
+        for name in ("box03", "box04"):
+            scene_pose = table_world.scene.body(name).pose
+            assert math.dist(object_pose(table_world, name).position, scene_pose.position) < 1e-9
+        assert not CollisionChecker(table_world)(table_world.scene.robot.home)
+    finally:
+        set_state(table_world, ConcreteState.make(home))
