@@ -24,6 +24,13 @@ def _cmd_ssp(args: argparse.Namespace) -> int:
     from coordinator.ssp import SolverTimeout, solve
 
     started = time.perf_counter()
+    if args.example:
+        from domains.examples import DELICATE_CANS
+
+        args.files = [str(DELICATE_CANS)]
+    elif not args.files:
+        print("error: give DOMAIN.pddl PROBLEM.pddl (or one file holding both), or --example", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         parsed = load(args.files)
         task = ground(parsed)
@@ -65,8 +72,10 @@ def build_parser() -> argparse.ArgumentParser:
     ssp = sub.add_parser("ssp", help="solve a PPDDL problem at the abstract level (the SSP solver alone)",
                          description="Maximise the probability of reaching the goal, then minimise the "
                                      "expected cost; print what the optimal policy achieves.")
-    ssp.add_argument("files", nargs="+", metavar="FILE",
+    ssp.add_argument("files", nargs="*", metavar="FILE",
                      help="DOMAIN.pddl PROBLEM.pddl, or one file holding both")
+    ssp.add_argument("--example", action="store_true",
+                     help="solve the bundled example (a pick among delicate, obstructing cans)")
     ssp.add_argument("--horizon", type=_non_negative_int, default=None,
                      help="at most H actions (a finite-horizon, non-stationary policy); default unbounded")
     ssp.add_argument("--heuristic", choices=("hmax", "zero"), default="hmax", help=argparse.SUPPRESS)
