@@ -12,7 +12,7 @@ import heapq
 import math
 from dataclasses import dataclass
 
-from common.conditions import relaxed_positive
+from common.conditions import is_false, relaxed_positive
 from common.effects import certain_cost, relaxed_units
 from common.grounding import GroundTask
 
@@ -53,6 +53,7 @@ class HMax:
     def __init__(self, task: GroundTask) -> None:
         self.units = relaxed_units_of(task)
         self.goal = relaxed_positive(task.goal)
+        self.unsatisfiable = is_false(task.goal)  # e.g. a goal atom no action can make true
         costs = {u.cost for u in self.units}
         self.unit_cost = costs.pop() if len(costs) == 1 else None
         self._layered = [(u.pre, u.add) for u in self.units]
@@ -70,10 +71,14 @@ class HMax:
 
     def steps(self, state: int) -> float:
         """h-max with every action costing 1: a lower bound on the number of actions to the goal."""
+        if self.unsatisfiable:
+            return INFINITY
         return self._layers(state, 1.0)
 
     def __call__(self, state: int) -> float:
         """h-max with the task's action costs: a lower bound on the cost to the goal."""
+        if self.unsatisfiable:
+            return INFINITY
         if self.unit_cost is not None:
             return self._layers(state, self.unit_cost)
         return self._dijkstra(state)

@@ -27,7 +27,6 @@ state with the best exit costs what it costs, and the C part of the backup pays 
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass, field
 from typing import Hashable
@@ -307,7 +306,12 @@ class LAOStar:
             if node.terminal or node.best < 0:
                 graph[key] = []
                 continue
-            children = [child for _, child in node.transitions[node.best][1]]
+            group = self._collapsed.get(key)
+            if group is None:
+                children = [child for _, child in node.transitions[node.best][1]]
+            else:
+                # A collapsed set acts as one state whose greedy action is its best exit.
+                children = [m for m in group if m != key] + self._best_exit_successors(group)
             graph[key] = children
             for child in children:
                 if child not in seen:
@@ -327,6 +331,13 @@ class LAOStar:
             self._collapse(members)
             changed = True
         return changed
+
+    def _best_exit_successors(self, group: frozenset) -> list[Hashable]:
+        exits = self._exits[group]
+        if not exits:
+            return []
+        member, index = max(exits, key=lambda e: self._q(self.nodes[e[0]].transitions[e[1]])[0])
+        return [child for _, child in self.nodes[member].transitions[index][1]]
 
     def _collapse(self, members: frozenset) -> None:
         group = set(members)
@@ -399,6 +410,5 @@ def _strongly_connected(graph: dict[Hashable, list[Hashable]], root: Hashable) -
 def solve(task: GroundTask, state: int | None = None, horizon: int | None = None,
           heuristic: str = "hmax", max_time: float = INFINITY) -> SolveResult:
     """Solve ``task`` from ``state`` (default: its initial state) with a fresh solver."""
-    sys.setrecursionlimit(max(sys.getrecursionlimit(), 10000))
     solver = LAOStar(task, horizon=horizon, heuristic=heuristic)
     return solver.solve(task.init if state is None else state, max_time=max_time)

@@ -1,0 +1,126 @@
+"""Outcome distributions of every PPDDL effect form, against distributions computed by hand."""
+
+from __future__ import annotations
+
+import pytest
+
+from common.grounding import ground
+from common.ppddl import load
+
+DOMAIN = """
+(define (domain forms)
+  (:requirements :typing :negative-preconditions :conditional-effects :probabilistic-effects)
+  (:types thing)
+  (:predicates (a) (b) (c) (p ?x - thing) (q ?x - thing))
+  (:action act :parameters () :precondition (and) :effect {effect})
+  (:action toggle-c :parameters () :effect (and (when (c) (not (c))) (when (not (c)) (c)))))
+(define (problem forms-1)
+  (:domain forms)
+  (:objects x1 x2 x3 - thing)
+  (:init {init})
+  (:goal (a)))
+"""
+
+
+def distribution(write_pddl, effect: str, init: str = "") -> dict[frozenset[str], float]:
+    """{atoms true after the action: probability} for the one action, from the initial state."""
+    task = ground(load([write_pddl("forms.pddl", DOMAIN.format(effect=effect, init=init))]))
+    (action,) = [a.index for a in task.actions if a.schema == "act"]
+    transition = task.transition(action, task.init)
+    result: dict[frozenset[str], float] = {}
+    for probability, state in transition.successors:
+        key = frozenset(task.atoms_of(state))
+        result[key] = result.get(key, 0.0) + probability
+    return result
+
+
+def expect(expected: dict[tuple[str, ...], float]) -> dict[frozenset[str], float]:
+    return {frozenset(f"({atom})" for atom in atoms): p for atoms, p in expected.items()}
+
+
+def assert_distribution(actual, expected):
+    assert set(actual) == set(expected)
+    for key, p in expected.items():
+        assert actual[key] == pytest.approx(p, abs=1e-12), sorted(key)
+
+
+def test_probabilistic_remainder_is_nothing_happens(write_pddl):
+    actual = distribution(write_pddl, "(probabilistic 0.3 (a))")
+    assert_distribution(actual, expect({("a",): 0.3, (): 0.7}))
+
+
+def test_rational_probabilities(write_pddl):
+    actual = distribution(write_pddl, "(probabilistic 2/5 (a) 1/5 (b))")
+    assert_distribution(actual, expect({("a",): 0.4, ("b",): 0.2, (): 0.4}))
+
+
+def test_independent_probabilistic_parts_multiply(write_pddl):
+    actual = distribution(write_pddl, "(and (probabilistic 0.5 (a)) (probabilistic 0.4 (b)))")
+    assert_distribution(actual, expect({("a", "b"): 0.2, ("a",): 0.3, ("b",): 0.2, (): 0.3}))
+
+
+def test_nested_probabilistic_inside_a_branch(write_pddl):
+    actual = distribution(write_pddl, "(probabilistic 0.5 (and (a) (probabilistic 0.4 (b))))")
+    assert_distribution(actual, expect({("a", "b"): 0.2, ("a",): 0.3, (): 0.5}))
+
+
+def test_when_inside_probabilistic_condition_true(write_pddl):
+    actual = distribution(write_pddl, "(probabilistic 0.6 (when (c) (a)) 0.4 (b))", init="(c)")
+    assert_distribution(actual, expect({("a", "c"): 0.6, ("b", "c"): 0.4}))
+
+
+def test_when_inside_probabilistic_condition_false(write_pddl):
+    actual = distribution(write_pddl, "(probabilistic 0.6 (when (c) (a)) 0.4 (b))")
+    assert_distribution(actual, expect({(): 0.6, ("b",): 0.4}))
+
+
+def test_probabilistic_inside_when(write_pddl):
+    effect = "(when (c) (probabilistic 0.25 (a) 0.25 (and (b) (not (c)))))"
+    assert_distribution(distribution(write_pddl, effect, init="(c)"),
+                        expect({("a", "c"): 0.25, ("b",): 0.25, ("c",): 0.5}))
+    assert_distribution(distribution(write_pddl, effect), expect({(): 1.0}))
+
+
+def test_mixed_plain_and_conditional_effects_in_one_outcome(write_pddl):
+    """The form a public PPDDL library mis-normalises (counts one outcome twice)."""
+    effect = "(probabilistic 0.6 (and (a) (when (c) (b))) 0.4 (and (b) (when (c) (not (c)))))"
+    assert_distribution(distribution(write_pddl, effect, init="(c)"),
+                        expect({("a", "b", "c"): 0.6, ("b",): 0.4}))
+
+
+def test_forall_effect_with_conditions(write_pddl):
+    effect = "(forall (?x - thing) (when (p ?x) (and (q ?x) (not (p ?x)))))"
+    actual = distribution(write_pddl, effect, init="(p x1) (p x3)")
+    assert_distribution(actual, expect({("q x1", "q x3"): 1.0}))
+
+
+def test_forall_of_probabilistic_effects_is_a_product(write_pddl):
+    actual = distribution(write_pddl, "(forall (?x - thing) (probabilistic 0.5 (q ?x)))")
+    assert len(actual) == 8
+    assert all(p == pytest.approx(0.125) for p in actual.values())
+
+
+def test_add_wins_over_delete_in_one_outcome(write_pddl):
+    assert_distribution(distribution(write_pddl, "(and (not (a)) (a))"), expect({("a",): 1.0}))
+
+
+def test_conditions_read_the_state_before_the_action(write_pddl):
+    """A swap: both conditions are evaluated before either change happens."""
+    effect = "(and (when (a) (and (not (a)) (b))) (when (b) (and (not (b)) (a))))"
+    assert_distribution(distribution(write_pddl, effect, init="(a)"), expect({("b",): 1.0}))
+    assert_distribution(distribution(write_pddl, effect, init="(a) (b)"), expect({("a", "b"): 1.0}))
+
+
+def test_equal_outcomes_merge(write_pddl):
+    assert_distribution(distribution(write_pddl, "(probabilistic 0.5 (a) 0.3 (a))"),
+                        expect({("a",): 0.8, (): 0.2}))
+
+
+def test_expected_cost_of_probabilistic_costs(write_pddl):
+    domain = DOMAIN.replace(":probabilistic-effects)", ":probabilistic-effects :action-costs)")
+    effect = "(and (increase (total-cost) 1) (probabilistic 0.25 (and (a) (increase (total-cost) 4))))"
+    path = write_pddl("costs.pddl", domain.format(effect=effect, init=""))
+    task = ground(load([path]))
+    transition = task.transition(0, task.init)
+    assert task.uses_costs
+    assert transition.cost == pytest.approx(1 + 0.25 * 4)

@@ -1,0 +1,179 @@
+"""The SSP solver against published values, an independent reference, and random problems."""
+
+from __future__ import annotations
+
+import random
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from common.grounding import ground
+from common.ppddl import load
+from coordinator.ssp import LAOStar, solve
+from domains.examples import DELICATE_CANS
+from tests.conftest import shared_path
+from tests.reference_vi import reference_values
+
+TRIANGLE = [("p01", 1.0, 6.25), ("p02", 1.0, 11.859375), ("p03", 1.0, 19.217773)]
+
+
+@pytest.mark.parametrize("problem, probability, cost", TRIANGLE)
+def test_triangle_tireworld_matches_published_values(problem, probability, cost):
+    folder = shared_path("ppddl", "ippc2008", "triangle-tireworld")
+    result = solve(ground(load([folder / "domain.pddl", folder / f"{problem}.pddl"])))
+    assert result.goal_probability == pytest.approx(probability, abs=1e-6)
+    assert result.expected_cost == pytest.approx(cost, abs=1e-6)
+
+
+# Small IPPC problems where the reference can enumerate every reachable state. They cover dead
+# ends (tireworld, drive), traps (elevators: reversible moves; ex-blocksworld: regions the goal is
+# gone from), conditional effects (search-and-rescue, sysAdmin) and rational probabilities.
+REFERENCE_CASES = [
+    ("ippc2006/tireworld", "p01"), ("ippc2006/drive", "p01"), ("ippc2006/elevators", "p01"),
+    ("ippc2006/pitchcatch", "p01"),
+    ("ippc2008/search-and-rescue", "p01-z4"), ("ippc2008/sysAdmin-SLP", "p01-n4-l1-s1"),
+    ("ippc2008/rectangle-tireworld", "p01-x5-y5-h2-v2-u0-s1"), ("ippc2008/blocksworld", "p01"),
+]
+
+
+@pytest.mark.parametrize("folder, problem", REFERENCE_CASES)
+def test_solver_agrees_with_value_iteration_on_ippc_problems(folder, problem):
+    root = shared_path("ppddl", *folder.split("/"))
+    files = [root / f"{problem}.pddl"]
+    if folder != "ippc2006/pitchcatch" and (root / "domain.pddl").exists():
+        files.insert(0, root / "domain.pddl")  # pitchcatch problems carry their own domain
+    task = ground(load(files))
+    result = solve(task)
+    probability, cost = reference_values(task)
+    assert result.goal_probability == pytest.approx(probability, abs=1e-6)
+    assert result.expected_cost == pytest.approx(cost, rel=1e-6, abs=1e-6)
+
+
+# Too many states for the reference here; values from exact value iteration over all 86,445
+# reachable states of p02 (and p01) with another PPDDL front end, agreeing with scikit-decide's LRTDP.
+@pytest.mark.parametrize("problem, probability, cost", [("p01", 0.9, 9.2), ("p02", 0.36, 6.08)])
+def test_exploding_blocksworld_with_its_traps(problem, probability, cost):
+    root = shared_path("ppddl", "ippc2008", "ex-blocksworld")
+    result = solve(ground(load([root / "domain.pddl", root / f"{problem}.pddl"])))
+    assert result.goal_probability == pytest.approx(probability, abs=1e-6)
+    assert result.expected_cost == pytest.approx(cost, abs=1e-6)
+
+
+def test_policy_attains_its_values_in_simulation():
+    """Executing the policy reaches the goal as often, and costs as much, as the solver says."""
+    task = ground(load([DELICATE_CANS]))
+    result = solve(task)
+    rng = random.Random(7)
+    runs, goals, total = 4000, 0, 0.0
+    for _ in range(runs):
+        state = task.init
+        while (action := result.action_for(state)) is not None:
+            transition = task.transition(action, state)
+            total += transition.cost
+            state = rng.choices([s for _, s in transition.successors], [p for p, _ in transition.successors])[0]
+        goals += task.is_goal(state)
+    assert result.goal_probability == pytest.approx(0.7)
+    assert goals / runs == pytest.approx(0.7, abs=4 * (0.21 / runs) ** 0.5)
+    assert total / runs == pytest.approx(result.expected_cost, rel=0.03)
+
+
+def test_solves_from_a_mid_tree_state_with_failure_facts_and_reuses_its_tables():
+    """The coordinator adds facts such as (obstructs c1 t) and replans from that state."""
+    task = ground(load([DELICATE_CANS]), open_predicates=["obstructs"])
+    solver = LAOStar(task)
+    first = solver.solve(task.init)
+    assert (first.goal_probability, first.expected_cost) == pytest.approx((0.7, 5.0))
+    blocked = task.with_facts(task.init, ["(obstructs c1 t)", "(obstructs c3 c1)"])
+    replanned = solver.solve(blocked)
+    assert (replanned.goal_probability, replanned.expected_cost) == pytest.approx((0.7, 9.0))
+    assert replanned.goal_probability == pytest.approx(reference_values(task, blocked)[0])
+    again = solver.solve(blocked)
+    assert again.states_expanded == 0 and again.expected_cost == replanned.expected_cost
+
+
+def test_facts_of_a_closed_predicate_are_refused_with_their_name():
+    task = ground(load([DELICATE_CANS]))
+    with pytest.raises(ValueError, match=r"\(obstructs c1 t\)"):
+        task.with_facts(task.init, ["(obstructs c1 t)"])
+
+
+def test_horizon_probability_grows_with_the_horizon():
+    task = ground(load([DELICATE_CANS]))
+    values = [solve(task, horizon=h).goal_probability for h in range(0, 8)]
+    assert values == sorted(values)
+    assert values[4] == 0.0 and values[5] == pytest.approx(0.7)  # five actions at least
+
+
+# --------------------------------------------------------------------------- random problems
+ATOMS = ["a", "b", "c", "d"]
+
+
+@st.composite
+def effects(draw, depth=0):
+    """A random effect tree over 0-ary atoms: literals, and, when, nested probabilistic."""
+    kind = draw(st.sampled_from(["lit", "and", "when", "prob"] if depth < 2 else ["lit"]))
+    if kind == "lit":
+        atom = draw(st.sampled_from(ATOMS))
+        return f"({atom})" if draw(st.booleans()) else f"(not ({atom}))"
+    if kind == "and":
+        return "(and " + " ".join(draw(st.lists(effects(depth + 1), min_size=1, max_size=3))) + ")"
+    if kind == "when":
+        atom = draw(st.sampled_from(ATOMS))
+        condition = f"({atom})" if draw(st.booleans()) else f"(not ({atom}))"
+        return f"(when {condition} {draw(effects(depth + 1))})"
+    weights = draw(st.lists(st.integers(1, 10), min_size=1, max_size=3))
+    total = max(10, sum(weights) + draw(st.integers(0, 3)))
+    branches = " ".join(f"{w}/{total} {draw(effects(depth + 1))}" for w in weights)
+    return f"(probabilistic {branches})"
+
+
+@st.composite
+def problems(draw):
+    actions = []
+    for i in range(draw(st.integers(1, 4))):
+        literals = draw(st.lists(st.tuples(st.sampled_from(ATOMS), st.booleans()), max_size=2, unique_by=lambda t: t[0]))
+        pre = " ".join(f"({a})" if positive else f"(not ({a}))" for a, positive in literals)
+        actions.append(f"(:action act{i} :parameters () :precondition (and {pre}) :effect {draw(effects())})")
+    init = " ".join(f"({a})" for a in draw(st.lists(st.sampled_from(ATOMS), unique=True)))
+    goal = " ".join(f"({a})" for a in draw(st.lists(st.sampled_from(ATOMS), min_size=1, max_size=2, unique=True)))
+    return f"""(define (domain random)
+  (:requirements :negative-preconditions :conditional-effects :probabilistic-effects)
+  (:predicates {' '.join(f'({a})' for a in ATOMS)})
+  {' '.join(actions)})
+(define (problem random-1) (:domain random) (:init {init}) (:goal (and {goal})))"""
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(text=problems(), horizon=st.one_of(st.none(), st.integers(0, 6)))
+def test_random_problems_agree_with_brute_force(write_pddl, text, horizon):
+    task = ground(load([write_pddl("random.pddl", text)]))
+    for action in task.actions:  # every outcome distribution is a distribution
+        for state in range(1 << len(task.atoms)):
+            if action.precondition.holds(state):
+                assert sum(p for p, _ in task.transition(action.index, state).successors) == pytest.approx(1.0)
+    result = solve(task, horizon=horizon, max_time=5)
+    probability, cost = (_finite_horizon_values(task, horizon) if horizon is not None else reference_values(task))
+    assert result.goal_probability == pytest.approx(probability, abs=1e-6)
+    assert result.expected_cost == pytest.approx(cost, rel=1e-6, abs=1e-6)
+
+
+def _finite_horizon_values(task, horizon):
+    """Backward induction over (state, steps left) for the lexicographic objective."""
+    from functools import lru_cache
+
+    @lru_cache(maxsize=None)
+    def value(state, left):
+        if task.is_goal(state):
+            return 1.0, 0.0
+        if left == 0:
+            return 0.0, 0.0
+        best = (0.0, 0.0)
+        for t in task.transitions(state):
+            p = sum(q * value(s, left - 1)[0] for q, s in t.successors)
+            c = t.cost + sum(q * value(s, left - 1)[1] for q, s in t.successors)
+            if p > best[0] + 1e-9 or (abs(p - best[0]) <= 1e-9 and p > 1e-9 and c < best[1]):
+                best = (p, c)
+        return best if best[0] > 1e-9 else (0.0, 0.0)
+
+    return value(task.init, horizon)
