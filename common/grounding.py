@@ -359,19 +359,87 @@ def _bindings(action: m.Action, ctx: _Context) -> Iterator[dict[str, str]]:
     if not all(_static_holds(lit, {}, ctx) for lit in always):
         return
     domains = [ctx.objects_of_type.get(p.type, ()) for p in action.parameters]
+    # A parameter the action never mentions only multiplies identical ground actions
+    # (rectangle-tireworld's recovery action has two: 810,000 copies on p13); bind it once.
+    used = _variables(action.precondition) | _effect_variables(action.effect)
+    domains = [d if p in used else d[:1] for p, d in zip(params, domains)]
+    generators = [_generator(params[i], checks[i], domains[i], ctx) for i in range(len(params))]
     binding: dict[str, str] = {}
 
     def extend(i: int) -> Iterator[dict[str, str]]:
         if i == len(params):
             yield dict(binding)
             return
-        for obj in domains[i]:
+        generator = generators[i]
+        if generator is None:
+            candidates = domains[i]
+        else:
+            args, index = generator
+            candidates = index.get(tuple(binding.get(a, a) for a in args), ())
+        for obj in candidates:
             binding[params[i]] = obj
             if all(_static_holds(lit, binding, ctx) for lit in checks[i]):
                 yield from extend(i + 1)
         binding.pop(params[i], None)
 
     yield from extend(0)
+
+
+def _generator(param: str, checks: list[m.Formula], domain: tuple[str, ...], ctx: _Context
+               ) -> tuple[tuple[str, ...], dict[tuple[str, ...], list[str]]] | None:
+    """Candidates for ``param`` from a positive static atom that binds it last, as a join index.
+
+    Returns ``(other args, index)``: the index maps the values of the other args (bound earlier, or
+    constants) to the objects of ``param``'s type that make the atom true. None when no such atom.
+    """
+    for lit in checks:
+        if not isinstance(lit, m.Atom) or param not in lit.args:
+            continue
+        others = tuple(a for a in lit.args if a != param)
+        allowed = set(domain)
+        index: dict[tuple[str, ...], list[str]] = {}
+        for pred, values in ctx.static_true:
+            if pred != lit.predicate:
+                continue
+            mine = {v for a, v in zip(lit.args, values) if a == param}
+            if len(mine) != 1:
+                continue
+            (value,) = mine
+            if value in allowed:
+                key = tuple(v for a, v in zip(lit.args, values) if a != param)
+                index.setdefault(key, []).append(value)
+        return others, index
+    return None
+
+
+def _variables(f: m.Formula) -> set[str]:
+    """The variables a formula mentions."""
+    if isinstance(f, m.Atom):
+        return {a for a in f.args if a.startswith("?")}
+    if isinstance(f, m.Equals):
+        return {a for a in (f.left, f.right) if a.startswith("?")}
+    if isinstance(f, m.Not):
+        return _variables(f.operand)
+    if isinstance(f, (m.And, m.Or)):
+        return set().union(*(_variables(p) for p in f.operands))
+    if isinstance(f, m.Imply):
+        return _variables(f.antecedent) | _variables(f.consequent)
+    return _variables(f.body) - {v.name for v in f.variables}
+
+
+def _effect_variables(e: m.Effect) -> set[str]:
+    """The variables an effect mentions."""
+    if isinstance(e, (m.AddEffect, m.DeleteEffect)):
+        return _variables(e.atom)
+    if isinstance(e, m.AndEffect):
+        return set().union(*(_effect_variables(p) for p in e.parts))
+    if isinstance(e, m.WhenEffect):
+        return _variables(e.condition) | _effect_variables(e.body)
+    if isinstance(e, m.ForallEffect):
+        return _effect_variables(e.body) - {v.name for v in e.variables}
+    if isinstance(e, m.ProbabilisticEffect):
+        return set().union(*(_effect_variables(b) for _, b in e.branches))
+    return set()
 
 
 def _static_holds(lit: m.Formula, binding: dict[str, str], ctx: _Context) -> bool:
