@@ -227,6 +227,8 @@ class _Context:
     static_predicates: frozenset[str]
     static_true: frozenset[AtomKey]
     atom_index: dict[AtomKey, int]
+    free_variables: dict[int, tuple[str, ...]] = field(default_factory=dict)
+    quantified: dict[tuple, c.Condition] = field(default_factory=dict)
 
 
 def ground(parsed: ParsedFiles, open_predicates: Iterable[str] = ()) -> GroundTask:
@@ -541,9 +543,18 @@ def _compile_formula(f: m.Formula, binding: dict[str, str], ctx: _Context, posit
     if isinstance(f, m.Imply):
         return _compile_formula(m.Or((m.Not(f.antecedent), f.consequent)), binding, ctx, positive)
     if isinstance(f, (m.Exists, m.Forall)):
-        parts = (_compile_formula(f.body, inner, ctx, positive) for inner in _expand(f.variables, binding, ctx))
-        conjunctive = isinstance(f, m.Forall) == positive
-        return c.all_of(parts) if conjunctive else c.any_of(parts)
+        # Quantified parts often ignore the action's parameters (zenotravel: "no one is boarding"),
+        # so compile each once per binding of the variables they do use.
+        free = ctx.free_variables.get(id(f))
+        if free is None:
+            free = ctx.free_variables[id(f)] = tuple(sorted(_variables(f)))
+        key = (id(f), positive, tuple(binding.get(v, v) for v in free))
+        cached = ctx.quantified.get(key)
+        if cached is None:
+            parts = (_compile_formula(f.body, inner, ctx, positive) for inner in _expand(f.variables, binding, ctx))
+            conjunctive = isinstance(f, m.Forall) == positive
+            cached = ctx.quantified[key] = c.all_of(parts) if conjunctive else c.any_of(parts)
+        return cached
     raise TypeError(f"not a formula: {f!r}")
 
 

@@ -28,10 +28,10 @@ state with the best exit costs what it costs, and the C part of the backup pays 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Hashable
 
-from common.grounding import GroundTask, Transition
+from common.grounding import GroundTask
 from coordinator.ssp.heuristics import INFINITY, HMax
 
 TIE = 1e-9  # goal probabilities closer than this count as equal when comparing actions

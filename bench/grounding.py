@@ -1,0 +1,109 @@
+"""Parse and ground every PPDDL benchmark file; report the time of each and the slowest.
+
+Target: under 1 s per file on this 2-core machine. Prints a table of the slowest files and
+writes ``bench/results/grounding.md`` and ``.json``.
+
+    .venv/bin/python bench/grounding.py [--ppddl-root ../shared/ppddl] [--top 15]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import signal
+import statistics
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from common.grounding import ground
+from common.ppddl import load
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@dataclass(frozen=True)
+class Row:
+    """One file: parse and ground times, and the size of the grounded task."""
+
+    problem: str
+    parse_s: float
+    ground_s: float
+    atoms: int
+    actions: int
+
+    @property
+    def total_s(self) -> float:
+        return self.parse_s + self.ground_s
+
+
+def problem_files(root: Path) -> list[tuple[str, list[Path]]]:
+    """Each problem with the files to load: its folder's domain unless it carries its own."""
+    result = []
+    for folder in sorted(p for p in root.glob("*/*") if p.is_dir()):
+        for problem in sorted(folder.glob("p*.pddl")):
+            text = problem.read_text()
+            if "(" not in text:  # a flattened symbolic link to a file counted elsewhere
+                continue
+            files = [problem]
+            if not re.search(r"\(\s*define\s*\(\s*domain", text, re.IGNORECASE):
+                files.insert(0, folder / "domain.pddl")
+            result.append((str(problem.relative_to(root)), files))
+    return result
+
+
+class _Timeout(Exception):
+    pass
+
+
+def _alarm(signum, frame):  # noqa: ANN001 - signal handler signature
+    raise _Timeout
+
+
+def measure(name: str, files: list[Path], limit_s: int) -> Row:
+    """Times of one file; a file over ``limit_s`` seconds gets ``inf`` and -1 sizes."""
+    signal.signal(signal.SIGALRM, _alarm)
+    signal.alarm(limit_s)
+    start = time.perf_counter()
+    try:
+        parsed = load(files)
+        parsed_at = time.perf_counter()
+        task = ground(parsed)
+        done = time.perf_counter()
+    except _Timeout:
+        return Row(name, time.perf_counter() - start, float("inf"), -1, -1)
+    finally:
+        signal.alarm(0)
+    return Row(name, parsed_at - start, done - parsed_at, len(task.atoms), len(task.actions))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--ppddl-root", type=Path, default=ROOT.parent / "shared" / "ppddl")
+    parser.add_argument("--top", type=int, default=15, help="rows to print, slowest first")
+    parser.add_argument("--limit", type=int, default=60, help="seconds per file before giving up")
+    parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results")
+    args = parser.parse_args(argv)
+    rows = [measure(name, files, args.limit) for name, files in problem_files(args.ppddl_root)]
+    rows.sort(key=lambda r: r.total_s, reverse=True)
+    totals = [r.total_s for r in rows]
+    lines = [
+        f"{len(rows)} files; median {statistics.median(totals):.3f} s, max {totals[0]:.3f} s, "
+        f"{sum(t > 1.0 for t in totals)} over 1 s, {sum(t == float('inf') for t in totals)} over {args.limit} s",
+        "",
+        "| problem | parse s | ground s | total s | atoms | actions |",
+        "|---|---|---|---|---|---|",
+    ]
+    lines += [f"| {r.problem} | {r.parse_s:.3f} | {r.ground_s:.3f} | {r.total_s:.3f} | {r.atoms} | {r.actions} |"
+              for r in rows[:args.top]]
+    print("\n".join(lines))
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "grounding.md").write_text("\n".join(lines) + "\n")
+    (args.out / "grounding.json").write_text(
+        json.dumps([asdict(r) | {"total_s": r.total_s} for r in rows], indent=1).replace("Infinity", '"timeout"'))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
