@@ -13,6 +13,7 @@ import logging
 import sys
 import time
 from typing import Sequence
+from coordinator.policy_commands import add_policy_commands
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_TIMEOUT = 0, 2, 3
 
@@ -83,6 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="give up after S seconds (exit code 3)")
     ssp.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     ssp.set_defaults(run=_cmd_ssp)
+    add_policy_commands(sub)
     return parser
 
 

@@ -10,6 +10,12 @@ its action from concrete state ``state``, each either
 - a :class:`Failure`: ground abstract facts saying why a candidate did not work (e.g.
   ``"(obstructs traj_red blue)"``), which "refine abstraction" adds to the abstract state.
 
+A success only needs a ``state`` attribute (the successor the search continues from):
+:class:`Concretization` is the simplest; ``workers.refiner.StepCandidate`` carries a whole
+:class:`common.refinement.ActionConcretization` (the successor of every abstract outcome) and
+continues from the outcome the RTL path follows. ``workers.refine_path`` binds a domain's
+``workers.refiner.ActionRefiner`` into such a refiner.
+
 Geometry enters only through refiners (grasp/pose generators, IK, motion planning), so the search
 is tested with lambdas. ``deadline`` is a ``time.perf_counter()`` value: refiners are lazy
 generators resumed later, so an absolute deadline is what they can honour.
@@ -31,9 +37,10 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Generic, Literal, TypeVar
+from typing import Any, Generic, Literal, Protocol, TypeVar
 
 S = TypeVar("S")
+S_co = TypeVar("S_co", covariant=True)
 
 
 @dataclass(frozen=True)
@@ -54,8 +61,17 @@ class Failure:
     reason: str = ""
 
 
+class Success(Protocol[S_co]):
+    """What a successful candidate must offer the search: the state it continues from."""
+
+    @property
+    def state(self) -> S_co: ...
+
+
 Candidate = Concretization | Failure
-Refiner = Callable[[S, float], Iterable[Candidate]]
+"""The simplest candidates; a refiner may yield any :class:`Success` instead of a
+:class:`Concretization`."""
+Refiner = Callable[[S, float], Iterable["Success[S] | Failure"]]
 
 
 @dataclass(frozen=True)
@@ -68,15 +84,19 @@ class ConcretizationResult(Generic[S]):
       reported there (first-seen order, no duplicates). ``failed_depth`` is ``None`` only for a
       timeout before any action ran out of candidates.
 
-    ``samples`` counts the candidates drawn, over all depths.
+    ``samples`` counts the candidates drawn, over all depths; ``reasons`` are the human reasons
+    of the failures at ``failed_depth`` (first-seen order, no duplicates). ``concretizations``
+    holds whatever successes the refiners yielded (:class:`Concretization` or any
+    :class:`Success`).
     """
 
     status: Literal["refined", "failed", "timeout"]
-    concretizations: tuple[Concretization[S], ...]
+    concretizations: tuple[Any, ...]
     failed_depth: int | None = None
     facts: tuple[str, ...] = ()
     samples: int = 0
     samples_per_depth: tuple[int, ...] = field(default=())
+    reasons: tuple[str, ...] = field(default=())
 
     @property
     def refined(self) -> bool:
@@ -88,10 +108,11 @@ class ConcretizationResult(Generic[S]):
 class _Level:
     """Search state of one depth: the candidate iterator and what it has produced so far."""
 
-    candidates: Iterator[Candidate]
+    candidates: Iterator[Any]
     drawn: int = 0
     successes: int = 0
     facts: list[str] = field(default_factory=list)
+    reasons: list[str] = field(default_factory=list)
 
 
 def concretize(
@@ -113,16 +134,18 @@ def concretize(
     n = len(refiners)
     if n == 0:
         return ConcretizationResult("refined", ())
-    prefix: list[Concretization[S]] = []
+    prefix: list[Any] = []
     levels: list[_Level] = [_Level(iter(refiners[0](state, deadline)))]
     counts = [0] * n
-    deepest_failure: tuple[int, tuple[Concretization[S], ...], tuple[str, ...]] | None = None
+    deepest_failure: tuple[int, tuple[Any, ...], tuple[str, ...], tuple[str, ...]] | None = None
 
     def fail(status) -> ConcretizationResult[S]:
         if deepest_failure is None:
             return ConcretizationResult(status, (), None, (), sum(counts), tuple(counts))
-        depth, failed_prefix, facts = deepest_failure
-        return ConcretizationResult(status, failed_prefix, depth, facts, sum(counts), tuple(counts))
+        depth, failed_prefix, facts, reasons = deepest_failure
+        return ConcretizationResult(
+            status, failed_prefix, depth, facts, sum(counts), tuple(counts), reasons
+        )
 
     while levels:
         depth = len(levels) - 1
@@ -133,9 +156,17 @@ def concretize(
         if level.drawn < samples_per_action:
             candidate = next(level.candidates, None)
         if candidate is None:
+            if level.drawn < samples_per_action and time.perf_counter() >= deadline:
+                # The refiner stopped because the deadline passed, not for want of candidates.
+                return fail("timeout")
             # This level is exhausted for the current prefix: record it, then backtrack.
             if level.successes == 0 and (deepest_failure is None or depth > deepest_failure[0]):
-                deepest_failure = (depth, tuple(prefix), tuple(dict.fromkeys(level.facts)))
+                deepest_failure = (
+                    depth,
+                    tuple(prefix),
+                    tuple(dict.fromkeys(level.facts)),
+                    tuple(dict.fromkeys(r for r in level.reasons if r)),
+                )
             levels.pop()
             if prefix:
                 prefix.pop()
@@ -144,6 +175,7 @@ def concretize(
         counts[depth] += 1
         if isinstance(candidate, Failure):
             level.facts.extend(candidate.facts)
+            level.reasons.append(candidate.reason)
             continue
         level.successes += 1
         prefix.append(candidate)
@@ -173,6 +205,7 @@ __all__ = [
     "ConcretizationResult",
     "Failure",
     "Refiner",
+    "Success",
     "concretize",
     "from_candidates",
 ]

@@ -1,0 +1,292 @@
+"""The refiner interface and RTL-path jobs, with injected lambda geometry (no simulator).
+
+The refiners here choose a value per action and encode it in the successor's flags; the "world"
+is ``None``. What is tested is the contract around them: every outcome's successor, the search
+continuing from the followed outcome, failure depth and facts in the wire result, the checks on
+what a refiner yields, the world cache, and the wire form of jobs and results.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from common.concrete_state import ConcreteState, RobotConfig
+from common.pick_place import (
+    PICK,
+    PLACE,
+    PickPlaceParams,
+    domain_size,
+    outcomes,
+    pick_place_scene,
+)
+from common.refinement import (
+    PROTOCOL_VERSION,
+    ActionConcretization,
+    ActionRef,
+    Budget,
+    Effect,
+    GroundOutcome,
+    OutcomeState,
+    PathStep,
+    RefinementJob,
+    RefinementResult,
+    Segment,
+    WireFormatError,
+    path_cost,
+    probabilities_sum_to_one,
+)
+from common.scene import Scene, panda_robot
+from workers.concretize import Failure
+from workers.refine_path import JobError, refine_path
+from workers.refiner import ActionRefiner, RefinerContractError, step_seed
+from workers.world_cache import UnknownDomainError, WorldCache, resolve_builtin
+
+SCENE = Scene((), panda_robot())
+HOME = panda_robot().home
+
+
+def _state(**flags) -> ConcreteState:
+    return ConcreteState.make(RobotConfig(HOME), flags=flags)
+
+
+def _refiner(schema, options, feasible=lambda s, v: True, facts=lambda s, v: (), *,
+             outcome_names=("ok",), size=5, broken=None):
+    """A lambda refiner choosing ``options`` in order; successor flag ``schema`` = value, and for
+    an outcome other than the first also ``<schema>_<outcome>`` = True."""
+    n = len(outcome_names)
+    expected = tuple(GroundOutcome(name, 1.0 / n, Effect((f"({schema} {name})",))) for name in outcome_names)
+
+    def generate(state, action, ctx):
+        for v in options:
+            if not feasible(state, v):
+                yield Failure(tuple(facts(state, v)), f"{schema}={v} infeasible")
+                continue
+            flags = dict(state.flags)
+            flags[schema] = v
+            succ = []
+            for o in expected:
+                f = dict(flags)
+                if o.name != outcome_names[0]:
+                    f[f"{schema}_{o.name}"] = True
+                succ.append(OutcomeState(o.name, o.probability, o.effect, _state(**f)))
+            if broken == "missing-outcome":
+                succ = succ[:1]
+            start = (9.0,) * 7 if broken == "bad-start" else HOME
+            yield ActionConcretization(action, ((schema, float(v)),),
+                                       (Segment((start, HOME)),), tuple(succ))
+
+    return ActionRefiner(schema, size, lambda a: expected, generate)
+
+
+def _cache(library):
+    return WorldCache(resolve=lambda domain: (lambda world, params: library),
+                      build=lambda scene: (None, lambda: None))
+
+
+def _job(steps, **kw) -> RefinementJob:
+    kw.setdefault("budget", Budget(samples_per_action=10, max_time=5.0, motion_time=1.0))
+    return RefinementJob("job-1", "problem-1", "lambda", SCENE, _state(), tuple(steps), **kw)
+
+
+def _step(schema, outcome="ok"):
+    return PathStep(ActionRef(schema, (f"{schema}_arg",)), outcome)
+
+
+def test_refine_path_finds_the_one_feasible_combination():
+    library = {
+        "grasp": _refiner("grasp", range(5)),
+        "place": _refiner("place", range(5)),
+        "move": _refiner("move", [0], feasible=lambda s, v: (s.flag("grasp"), s.flag("place")) == (3, 1),
+                         facts=lambda s, v: ["(obstructs t b)"]),
+    }
+    result = refine_path(_job([_step("grasp"), _step("place"), _step("move")]), _cache(library))
+    assert result.refined and result.failure is None
+    assert [c.value(c.action.schema) for c in result.concretizations] == [(3.0,), (1.0,), (0.0,)]
+    assert result.samples_per_depth == (4, 17, 17)
+    assert (result.job_id, result.attempt) == ("job-1", 0)
+
+
+def test_every_outcome_has_a_successor_and_the_path_follows_the_chosen_one():
+    library = {
+        "pick": _refiner("pick", [1], outcome_names=("ok", "crushed")),
+        "place": _refiner("place", [2]),
+    }
+    job = _job([_step("pick", "crushed"), _step("place")])
+    result = refine_path(job, _cache(library))
+    pick, place = result.concretizations
+    assert [o.name for o in pick.outcomes] == ["ok", "crushed"]
+    assert pick.outcome("ok").state.flag("pick_crushed") is None
+    assert pick.outcome("crushed").state.flag("pick_crushed") is True
+    # The place was refined from the crushed successor.
+    assert place.outcome("ok").state.flag("pick_crushed") is True
+
+
+def test_failure_reports_depth_facts_and_the_prefix():
+    library = {
+        "pick": _refiner("pick", range(2)),
+        "move": _refiner("move", range(3), feasible=lambda s, v: False,
+                         facts=lambda s, v: [f"(obstructs traj{v} blue)"]),
+        "place": _refiner("place", range(2)),
+    }
+    job = _job([_step("pick"), _step("move"), _step("place")])
+    result = refine_path(job, _cache(library))
+    assert result.status == "failed" and not result.refined
+    assert result.failure.depth == 1
+    assert result.failure.facts == ("(obstructs traj0 blue)", "(obstructs traj1 blue)",
+                                    "(obstructs traj2 blue)")
+    assert "(move move_arg)" in result.failure.reason and "infeasible" in result.failure.reason
+    assert len(result.concretizations) == 1 and result.concretizations[0].action.schema == "pick"
+    assert result.samples_per_depth == (2, 6, 0)
+
+
+def test_time_budget_gives_a_timeout_result():
+    def forever(state, action, ctx):
+        while True:
+            yield Failure(("(slow)",))
+
+    slow = ActionRefiner("slow", 1, lambda a: (GroundOutcome("ok", 1.0),), forever)
+    job = _job([_step("slow")], budget=Budget(samples_per_action=10**9, max_time=0.2))
+    result = refine_path(job, _cache({"slow": slow}))
+    assert result.status == "timeout" and result.failure is not None
+    assert result.time_s < 1.0
+
+
+def test_a_concretization_missing_an_outcome_breaks_the_contract():
+    library = {"pick": _refiner("pick", [1], outcome_names=("ok", "crushed"),
+                                broken="missing-outcome")}
+    with pytest.raises(RefinerContractError, match="outcomes"):
+        refine_path(_job([_step("pick")]), _cache(library))
+
+
+def test_a_trajectory_must_start_at_the_states_configuration():
+    library = {"pick": _refiner("pick", [1], broken="bad-start")}
+    with pytest.raises(RefinerContractError, match="start"):
+        refine_path(_job([_step("pick")]), _cache(library))
+
+
+def test_unknown_schema_or_outcome_is_a_job_error():
+    library = {"pick": _refiner("pick", [1])}
+    with pytest.raises(JobError, match="no refiner"):
+        refine_path(_job([_step("fly")]), _cache(library))
+    with pytest.raises(JobError, match="crushed"):
+        refine_path(_job([_step("pick", "crushed")]), _cache(library))
+
+
+def test_world_cache_builds_once_per_problem_and_rebuilds_on_a_new_scene():
+    built, released = [], []
+
+    def build(scene):
+        built.append(scene)
+        return object(), lambda: released.append(scene)
+
+    library = {"pick": _refiner("pick", [1])}
+    cache = WorldCache(resolve=lambda d: (lambda w, p: library), build=build)
+    job = _job([_step("pick")])
+    for _ in range(3):
+        assert refine_path(job, cache).refined
+    assert cache.builds == 1 and len(built) == 1
+    other = RefinementJob("job-2", "problem-1", "lambda", pick_place_scene().scene, _state(),
+                          job.steps)
+    cache.get(other)
+    assert cache.builds == 2 and released == [SCENE]  # capacity 1: the old world is released
+    cache.close()
+    assert len(released) == 2 and len(cache) == 0
+
+
+def test_builtin_resolver_knows_pick_place_only():
+    assert callable(resolve_builtin("pick_place"))
+    with pytest.raises(UnknownDomainError):
+        resolve_builtin("no_such_domain")
+
+
+def test_step_seeds_are_reproducible_and_distinct():
+    assert step_seed(7, 2, 0) == step_seed(7, 2, 0)
+    seeds = {step_seed(7, d, c) for d in range(5) for c in range(5)}
+    assert len(seeds) == 25
+
+
+# -- wire types ------------------------------------------------------------------------------------
+
+
+def test_job_round_trips_through_msgpack():
+    problem = pick_place_scene(delicate=("can1",))
+    job = RefinementJob(
+        "j", "k", "pick_place", problem.scene, _state(crushed=False),
+        (_step("pick", "crushed"), _step("place")), seed=3,
+        budget=Budget(4, 12.5, 0.5), params=problem.params.to_plain(), attempt=2,
+    )
+    back = RefinementJob.from_msgpack(job.to_msgpack())
+    assert back == job and back.version == PROTOCOL_VERSION
+    assert PickPlaceParams.from_plain(back.params_dict) == problem.params
+
+
+def test_result_round_trips_through_msgpack():
+    library = {"pick": _refiner("pick", [1], outcome_names=("ok", "crushed")),
+               "move": _refiner("move", [0], feasible=lambda s, v: False,
+                                facts=lambda s, v: ["(blocked)"])}
+    for steps in ([_step("pick")], [_step("pick"), _step("move")]):
+        result = refine_path(_job(steps), _cache(library))
+        assert RefinementResult.from_msgpack(result.to_msgpack()) == result
+
+
+def test_other_protocol_versions_are_refused():
+    data = _job([_step("pick")]).to_plain()
+    data["v"] = PROTOCOL_VERSION + 1
+    with pytest.raises(WireFormatError, match="version"):
+        RefinementJob.from_plain(data)
+    with pytest.raises(WireFormatError):
+        RefinementResult.from_msgpack(b"\xc1not msgpack")
+
+
+# -- the abstract side of pick and place ----------------------------------------------------------
+
+
+def test_pick_of_a_delicate_can_has_two_outcomes_summing_to_one():
+    params = pick_place_scene(delicate=("can1",), crush_probability=0.3).params
+    ok, crushed = outcomes(ActionRef("pick", ("can1", "g", "t")), params)
+    assert (ok.name, crushed.name) == ("ok", "crushed")
+    assert probabilities_sum_to_one([ok.probability, crushed.probability])
+    assert "(crushed can1)" in crushed.effect.add
+    (only,) = outcomes(ActionRef("pick", ("can2", "g", "t")), params)
+    assert only.probability == 1.0
+    (placed,) = outcomes(ActionRef("place", ("can2", "pose_bin", "t")), params)
+    assert "(at can2 pose_bin)" in placed.effect.add
+
+
+def test_domain_sizes_give_the_path_cost_estimate():
+    pick, place = ActionRef("pick", ("c", "g", "t")), ActionRef("place", ("c", "p", "t"))
+    assert domain_size(pick) == PICK.domain_size == 12
+    assert path_cost([pick, place], {"pick": domain_size(pick), "place": domain_size(place)}) \
+        == PICK.domain_size * PLACE.domain_size
+    with pytest.raises(ValueError):
+        PICK.bind(ActionRef("pick", ("c",)))
+
+
+def test_pose_symbols_map_to_regions():
+    params = pick_place_scene().params
+    assert params.region_for_pose("pose_bin").name == "bin"
+    assert params.region_for_pose("pose_anything").name == "table"
+    assert PickPlaceParams.from_plain(params.to_plain()) == params
+
+
+@pytest.mark.parametrize("module", [
+    "common.refinement", "common.pick_place", "common.policy_file",
+    "coordinator.policy_commands", "coordinator.cli",
+])
+def test_shared_and_coordinator_modules_never_import_pybullet(module):
+    code = f"import sys, {module}; print('\\n'.join(sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    loaded = {m.split(".")[0] for m in out.stdout.split()}
+    assert not loaded & {"pybullet", "ompl", "workers"}, module
+
+
+def test_workers_modules_never_import_the_web_stack():
+    for module in ("workers.refiner", "workers.refine_path", "workers.world_cache",
+                   "workers.pick_place", "workers.validate", "workers.render"):
+        code = f"import sys, {module}; print('\\n'.join(sys.modules))"
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             check=True)
+        assert not {m.split(".")[0] for m in out.stdout.split()} & {"fastapi", "uvicorn"}, module

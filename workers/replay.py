@@ -1,0 +1,333 @@
+"""A replay world for policy files, built by code of its own: the validator's and renderer's
+simulator.
+
+``stamp validate`` must check a policy with nothing but PyBullet and the file, so this module
+does not reuse the refiners' world (``workers.world``) or collision checker
+(``workers.collision``): it loads the file's scene itself and finds collisions with pairwise
+``getClosestPoints`` queries (exact distances between two bodies' shapes, independent of
+collision filters and contact manifolds), where the refiners use one
+``performCollisionDetection`` and filtered contact points. A bug in one is then unlikely to hide
+in the other.
+
+What is checked at a configuration (:meth:`ReplayWorld.penetrations`), each pair with a
+penetration deeper than the margin (1 mm, the refiners' :data:`PENETRATION_MARGIN` too):
+
+- the robot's links (and a mobile robot's platform) against every scene body that is not held,
+  except a fixed robot's root link against fixed bodies (neither ever moves: how the robot is
+  mounted is the scene's business, not the policy's; the refiners' world skips that pair too);
+- robot link pairs against each other, except parent/child pairs and the file's
+  ``disabled_collisions`` (what ``URDF_USE_SELF_COLLISION`` plus the spec disables);
+- the held object against every other scene body and every robot link except the
+  ``gripper_links``; the platform against the arm's root link is not checked (bolted together).
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import pybullet as p
+import pybullet_data
+
+from common.concrete_state import ConcreteState, HeldObject, Pose
+from common.scene import Box, Cylinder, Scene, Shape, Sphere, Urdf
+
+PENETRATION_MARGIN = 1e-3
+"""Metres of penetration tolerated (touching); deeper is a collision."""
+
+
+@dataclass(frozen=True)
+class Penetration:
+    """Two things overlapping: ``a`` and ``b`` are ``"body"`` or ``"robot/link"``; ``depth`` m."""
+
+    a: str
+    b: str
+    depth: float
+
+    def describe(self) -> str:
+        return f"{self.a} penetrates {self.b} by {self.depth * 1000:.1f} mm"
+
+
+@dataclass(frozen=True, eq=False)
+class ReplayWorld:
+    """A file's scene loaded in one PyBullet client, with what replaying needs resolved."""
+
+    client: int
+    scene: Scene
+    robot: int
+    platform: int | None
+    joints: tuple[int, ...]
+    bodies: dict[str, int]
+    link_names: dict[int, str]
+    ee_link: int | None
+    gripper_links: frozenset[int]
+    self_pairs: tuple[tuple[int, int], ...]
+    joint_limits: tuple[tuple[float, float], ...]
+    margin: float = PENETRATION_MARGIN
+    _names: dict[int, str] = field(default_factory=dict)
+
+    # -- posing --------------------------------------------------------------------------------
+    def set_config(self, q: Sequence[float]) -> None:
+        """Put the robot at configuration vector ``q`` (base coordinates first)."""
+        spec = self.scene.robot
+        cid = self.client
+        config = spec.config_from_vector(tuple(q))
+        if config.base is not None:
+            base = config.base
+            p.resetBasePositionAndOrientation(
+                self.robot, base.position, base.orientation, physicsClientId=cid
+            )
+            if self.platform is not None:
+                pos, orn = p.multiplyTransforms(
+                    base.position, base.orientation,
+                    spec.platform_offset.position, spec.platform_offset.orientation,
+                )
+                p.resetBasePositionAndOrientation(self.platform, pos, orn, physicsClientId=cid)
+        for j, v in zip(self.joints, config.joints):
+            p.resetJointState(self.robot, j, v, physicsClientId=cid)
+
+    def ee_pose(self) -> Pose:
+        """World pose of the end-effector link at the current configuration."""
+        if self.ee_link is None:
+            pos, orn = p.getBasePositionAndOrientation(self.robot, physicsClientId=self.client)
+        else:
+            s = p.getLinkState(self.robot, self.ee_link, computeForwardKinematics=True,
+                               physicsClientId=self.client)
+            pos, orn = s[4], s[5]
+        return Pose(pos, orn)
+
+    def held_pose(self, held: HeldObject) -> Pose:
+        """Where the held object is at the current configuration: ``ee * grasp``."""
+        ee = self.ee_pose()
+        pos, orn = p.multiplyTransforms(ee.position, ee.orientation,
+                                        held.grasp.position, held.grasp.orientation)
+        return Pose(pos, orn)
+
+    def place(self, name: str, pose: Pose) -> None:
+        """Move body ``name`` to ``pose``."""
+        p.resetBasePositionAndOrientation(self.bodies[name], pose.position, pose.orientation,
+                                          physicsClientId=self.client)
+
+    def load_state(self, state: ConcreteState) -> None:
+        """Robot at the state's configuration, free objects at their poses (movable bodies the
+        state does not mention at their scene poses), the held object in the gripper."""
+        self.set_config(self.scene.robot.vector_from_config(state.robot))
+        poses = dict(state.objects)
+        for body in self.scene.bodies:
+            if body.movable and (state.held is None or body.name != state.held.name):
+                self.place(body.name, poses.get(body.name, body.pose))
+        if state.held is not None:
+            self.place(state.held.name, self.held_pose(state.held))
+
+    # -- checking ------------------------------------------------------------------------------
+    def _label(self, body: int, link: int) -> str:
+        if body == self.robot:
+            return f"robot/{self.link_names.get(link, str(link))}"
+        if body == self.platform:
+            return "robot/platform"
+        return self._names.get(body, str(body))
+
+    @property
+    def _bolted(self) -> bool:
+        return self.scene.robot.kind == "fixed"
+
+    @property
+    def _fixed(self) -> frozenset[str]:
+        return frozenset(b.name for b in self.scene.bodies if not b.movable)
+
+    def _deepest(self, a: int, b: int, skip_root: bool = False, **kw
+                 ) -> tuple[float, int, int] | None:
+        worst = None
+        for c in p.getClosestPoints(a, b, 0.0, physicsClientId=self.client, **kw):
+            if skip_root and c[3] == -1:
+                continue
+            if c[8] < -self.margin and (worst is None or c[8] < worst[0]):
+                worst = (c[8], c[3], c[4])
+        return worst
+
+    def penetrations(self, held: HeldObject | None, *, first_only: bool = False
+                     ) -> list[Penetration]:
+        """Collisions at the current poses (see the module docstring)."""
+        found: list[Penetration] = []
+        held_id = None if held is None else self.bodies[held.name]
+
+        def add(a: int, b: int, hit) -> bool:
+            depth, la, lb = hit
+            found.append(Penetration(self._label(a, la), self._label(b, lb), -depth))
+            return first_only
+
+        movers = [self.robot] + ([self.platform] if self.platform is not None else [])
+        for mover in movers:
+            for name, bid in self.bodies.items():
+                if bid == held_id:
+                    continue
+                hit = self._deepest(mover, bid, skip_root=(
+                    mover == self.robot and self._bolted and name in self._fixed))
+                if hit and add(mover, bid, hit):
+                    return found
+        for a, b in self.self_pairs:
+            hit = self._deepest(self.robot, self.robot, linkIndexA=a, linkIndexB=b)
+            if hit and add(self.robot, self.robot, hit):
+                return found
+        if self.platform is not None:
+            for c in p.getClosestPoints(self.platform, self.robot, 0.0,
+                                        physicsClientId=self.client):
+                if c[4] != -1 and c[8] < -self.margin:
+                    if add(self.platform, self.robot, (c[8], c[3], c[4])):
+                        return found
+                    break
+        if held_id is not None:
+            for name, bid in self.bodies.items():
+                if bid == held_id:
+                    continue
+                hit = self._deepest(held_id, bid)
+                if hit and add(held_id, bid, hit):
+                    return found
+            worst = None
+            for c in p.getClosestPoints(held_id, self.robot, 0.0, physicsClientId=self.client):
+                deeper = worst is None or c[8] < worst[0]
+                if c[4] not in self.gripper_links and c[8] < -self.margin and deeper:
+                    worst = (c[8], c[3], c[4])
+            if worst and add(held_id, self.robot, worst):
+                return found
+        return found
+
+    def close(self) -> None:
+        """Disconnect the client."""
+        p.disconnect(self.client)
+
+
+def _shape(shape: Shape, color: Sequence[float], client: int) -> tuple[int, int]:
+    if isinstance(shape, Box):
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=list(shape.half_extents),
+                                     physicsClientId=client)
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=list(shape.half_extents),
+                                  rgbaColor=list(color), physicsClientId=client)
+    elif isinstance(shape, Cylinder):
+        col = p.createCollisionShape(p.GEOM_CYLINDER, radius=shape.radius, height=shape.height,
+                                     physicsClientId=client)
+        vis = p.createVisualShape(p.GEOM_CYLINDER, radius=shape.radius, length=shape.height,
+                                  rgbaColor=list(color), physicsClientId=client)
+    elif isinstance(shape, Sphere):
+        col = p.createCollisionShape(p.GEOM_SPHERE, radius=shape.radius, physicsClientId=client)
+        vis = p.createVisualShape(p.GEOM_SPHERE, radius=shape.radius, rgbaColor=list(color),
+                                  physicsClientId=client)
+    else:
+        raise TypeError(f"not a primitive shape: {shape!r}")
+    return col, vis
+
+
+def _body(shape: Shape, pose: Pose, color: Sequence[float], client: int) -> int:
+    if isinstance(shape, Urdf):
+        return p.loadURDF(shape.path, list(pose.position), list(pose.orientation),
+                          useFixedBase=True, globalScaling=shape.scale, physicsClientId=client)
+    col, vis = _shape(shape, color, client)
+    return p.createMultiBody(0.0, col, vis, list(pose.position), list(pose.orientation),
+                             physicsClientId=client)
+
+
+class SceneLoadError(ValueError):
+    """The file's scene cannot be built (a URDF that does not load, an unknown joint or link):
+    ``field`` is the JSON path of the culprit in the policy file (``scene.bodies[2].shape``)."""
+
+    def __init__(self, field: str, message: str) -> None:
+        self.field = field
+        self.message = message
+        super().__init__(f"{field}: {message}")
+
+
+def load_replay_world(scene: Scene, client: int | None = None) -> ReplayWorld:
+    """Load ``scene`` into ``client`` (a fresh DIRECT client when ``None``).
+
+    Raises :class:`SceneLoadError` (after disconnecting a client it opened) when the scene does
+    not load.
+    """
+    own = client is None
+    if client is None:
+        client = p.connect(p.DIRECT)
+    try:
+        return _load(scene, client)
+    except BaseException:
+        if own:
+            p.disconnect(client)
+        raise
+
+
+def _load(scene: Scene, client: int) -> ReplayWorld:
+    p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
+    bodies = {}
+    for i, b in enumerate(scene.bodies):
+        try:
+            bodies[b.name] = _body(b.shape, b.pose, b.color, client)
+        except (p.error, TypeError) as exc:
+            raise SceneLoadError(f"scene.bodies[{i}].shape", f"body {b.name!r}: {exc}") from None
+    spec = scene.robot
+    if spec.urdf is not None:
+        try:
+            robot = p.loadURDF(spec.urdf.path, list(spec.base_pose.position),
+                               list(spec.base_pose.orientation), useFixedBase=True,
+                               globalScaling=spec.urdf.scale, physicsClientId=client)
+        except p.error as exc:
+            raise SceneLoadError("scene.robot.urdf", f"{spec.urdf.path}: {exc}") from None
+    else:
+        assert spec.shape is not None
+        robot = _body(spec.shape, spec.base_pose, spec.color, client)
+    platform = None
+    if spec.platform is not None:
+        platform = _body(spec.platform, spec.base_pose, spec.color, client)
+    joint_by_name, link_by_name, parent, urdf_limits = {}, {}, {}, {}
+    link_by_name["base"] = -1
+    link_by_name[p.getBodyInfo(robot, physicsClientId=client)[0].decode()] = -1
+    for j in range(p.getNumJoints(robot, physicsClientId=client)):
+        info = p.getJointInfo(robot, j, physicsClientId=client)
+        joint_by_name[info[1].decode()] = j
+        link_by_name[info[12].decode()] = j
+        parent[j] = info[16]
+        urdf_limits[info[1].decode()] = (float(info[8]), float(info[9]))
+    for field_name, names in (
+        ("active_joints", spec.active_joints),
+        ("fixed_joint_values", [n for n, _ in spec.fixed_joint_values]),
+    ):
+        unknown = [n for n in names if n not in joint_by_name]
+        if unknown:
+            raise SceneLoadError(f"scene.robot.{field_name}", f"the robot has no joints {unknown}")
+    links = [spec.ee_link] if spec.ee_link else []
+    links += list(spec.gripper_links) + [n for pair in spec.disabled_collisions for n in pair]
+    unknown = sorted({n for n in links if n not in link_by_name})
+    if unknown:
+        raise SceneLoadError("scene.robot", f"the robot has no links {unknown}")
+    for name, value in spec.fixed_joint_values:
+        p.resetJointState(robot, joint_by_name[name], value, physicsClientId=client)
+    joints = tuple(joint_by_name[n] for n in spec.active_joints)
+    limits = spec.joint_limits or tuple(urdf_limits[n] for n in spec.active_joints)
+    with_geometry = [
+        link for link in range(-1, p.getNumJoints(robot, physicsClientId=client))
+        if p.getCollisionShapeData(robot, link, physicsClientId=client)
+    ]
+    disabled = {frozenset((link_by_name[a], link_by_name[b])) for a, b in spec.disabled_collisions}
+    self_pairs = ()
+    if spec.self_collision:
+        self_pairs = tuple(
+            (a, b) for a, b in itertools.combinations(with_geometry, 2)
+            if frozenset((a, b)) not in disabled and parent.get(b) != a and parent.get(a) != b
+        )
+    names = {bid: name for name, bid in bodies.items()}
+    link_names = {i: n for n, i in link_by_name.items() if n != "base"}
+    world = ReplayWorld(
+        client=client,
+        scene=scene,
+        robot=robot,
+        platform=platform,
+        joints=joints,
+        bodies=bodies,
+        link_names=link_names,
+        ee_link=None if spec.ee_link is None else link_by_name[spec.ee_link],
+        gripper_links=frozenset(link_by_name[n] for n in spec.gripper_links),
+        self_pairs=self_pairs,
+        joint_limits=tuple(spec.base_limits) + tuple(limits),
+        _names=names,
+    )
+    if spec.home or spec.base_dims:
+        world.set_config(spec.vector_from_config(spec.home_config()))
+    return world
