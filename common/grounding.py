@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Iterable, Iterator
 
 from common import conditions as c
+from common.bitset import bits
 from common.effects import (
     NOTHING, Change, GroundAnd, GroundEffect, GroundProbabilistic, GroundWhen, Outcome,
     condition_atoms, outcome_distribution,
@@ -119,12 +120,7 @@ class GroundTask:
 
     def atoms_of(self, state: int) -> list[str]:
         """The names of the atoms that hold in ``state``, in index order."""
-        names = []
-        while state:
-            low = state & -state
-            names.append(atom_name(self.atoms[low.bit_length() - 1]))
-            state ^= low
-        return names
+        return [atom_name(self.atoms[i]) for i in bits(state)]
 
     # --------------------------------------------------------------- actions
     def applicable(self, state: int) -> list[int]:
@@ -293,41 +289,30 @@ def _objects_of_type(domain: m.Domain, problem: m.Problem) -> dict[str, tuple[st
     return {t: tuple(dict.fromkeys(names)) for t, names in result.items()}
 
 
-def _changed_predicates(effect: m.Effect, out: set[str]) -> None:
-    if isinstance(effect, (m.AddEffect, m.DeleteEffect)):
-        out.add(effect.atom.predicate)
+def _leaf_effects(effect: m.Effect) -> Iterator[m.AddEffect | m.DeleteEffect | m.NumericEffect]:
+    """The atomic effects anywhere in an effect tree, whatever their conditions or probabilities."""
+    if isinstance(effect, (m.AddEffect, m.DeleteEffect, m.NumericEffect)):
+        yield effect
     elif isinstance(effect, m.AndEffect):
         for part in effect.parts:
-            _changed_predicates(part, out)
+            yield from _leaf_effects(part)
     elif isinstance(effect, (m.WhenEffect, m.ForallEffect)):
-        _changed_predicates(effect.body, out)
+        yield from _leaf_effects(effect.body)
     elif isinstance(effect, m.ProbabilisticEffect):
         for _, body in effect.branches:
-            _changed_predicates(body, out)
+            yield from _leaf_effects(body)
+
+
+def _changed_predicates(effect: m.Effect, out: set[str]) -> None:
+    out.update(e.atom.predicate for e in _leaf_effects(effect) if not isinstance(e, m.NumericEffect))
 
 
 def _has_adds(effect: m.Effect) -> bool:
-    if isinstance(effect, m.AddEffect):
-        return True
-    if isinstance(effect, m.AndEffect):
-        return any(_has_adds(p) for p in effect.parts)
-    if isinstance(effect, (m.WhenEffect, m.ForallEffect)):
-        return _has_adds(effect.body)
-    if isinstance(effect, m.ProbabilisticEffect):
-        return any(_has_adds(b) for _, b in effect.branches)
-    return False
+    return any(isinstance(e, m.AddEffect) for e in _leaf_effects(effect))
 
 
 def _uses_total_cost(effect: m.Effect) -> bool:
-    if isinstance(effect, m.NumericEffect):
-        return effect.function == "total-cost"
-    if isinstance(effect, m.AndEffect):
-        return any(_uses_total_cost(p) for p in effect.parts)
-    if isinstance(effect, (m.WhenEffect, m.ForallEffect)):
-        return _uses_total_cost(effect.body)
-    if isinstance(effect, m.ProbabilisticEffect):
-        return any(_uses_total_cost(b) for _, b in effect.branches)
-    return False
+    return any(isinstance(e, m.NumericEffect) and e.function == "total-cost" for e in _leaf_effects(effect))
 
 
 def _top_conjuncts(formula: m.Formula) -> Iterator[m.Formula]:

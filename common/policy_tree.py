@@ -18,6 +18,7 @@ from typing import Callable, Iterator
 
 import msgpack
 
+from common.bitset import bits
 from common.grounding import GroundTask, atom_name
 
 FORMAT = "stamp-tree/1"
@@ -93,19 +94,13 @@ class PolicyTree:
         return sorted(self.nodes, key=lambda n: n.remaining)
 
     def state_atoms(self, node_id: int) -> list[str]:
-        state = self.nodes[node_id].state
-        names = []
-        while state:
-            low = state & -state
-            names.append(self.atoms[low.bit_length() - 1])
-            state ^= low
-        return names
+        return [self.atoms[i] for i in bits(self.nodes[node_id].state)]
 
     # ------------------------------------------------------------- msgpack
     def to_msgpack(self) -> bytes:
         """The tree as msgpack; states as lists of atom indices (they may exceed 64 bits)."""
         nodes = [
-            [n.id, _bit_list(n.state), n.remaining, n.action, n.action_name,
+            [n.id, bits(n.state), n.remaining, n.action, n.action_name,
              [[p, c] for p, c in n.children], n.leaf.value if n.leaf else None]
             for n in self.nodes
         ]
@@ -122,15 +117,6 @@ class PolicyTree:
             for i, bits, remaining, action, name, children, leaf in obj["nodes"]
         ]
         return cls(obj["root"], nodes, tuple(obj["atoms"]))
-
-
-def _bit_list(state: int) -> list[int]:
-    bits = []
-    while state:
-        low = state & -state
-        bits.append(low.bit_length() - 1)
-        state ^= low
-    return bits
 
 
 PolicyFn = Callable[[int, int | None], int | None]

@@ -13,6 +13,8 @@ import logging
 import sys
 import time
 from typing import Sequence
+
+from coordinator.arguments import non_negative_int
 from coordinator.policy_commands import add_policy_commands
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_TIMEOUT = 0, 2, 3
@@ -77,7 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="DOMAIN.pddl PROBLEM.pddl, or one file holding both")
     ssp.add_argument("--example", action="store_true",
                      help="solve the bundled example (a pick among delicate, obstructing cans)")
-    ssp.add_argument("--horizon", type=_non_negative_int, default=None,
+    ssp.add_argument("--horizon", type=non_negative_int, default=None,
                      help="at most H actions (a finite-horizon, non-stationary policy); default unbounded")
     ssp.add_argument("--heuristic", choices=("hmax", "zero"), default="hmax", help=argparse.SUPPRESS)
     ssp.add_argument("--time-limit", type=float, default=float("inf"), metavar="S",
@@ -86,16 +88,6 @@ def build_parser() -> argparse.ArgumentParser:
     ssp.set_defaults(run=_cmd_ssp)
     add_policy_commands(sub)
     return parser
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text}'") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
-    return value
 
 
 def main(argv: Sequence[str] | None = None) -> int:

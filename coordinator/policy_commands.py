@@ -16,6 +16,8 @@ import json
 import math
 import sys
 
+from coordinator.arguments import non_negative_int, positive_float
+
 EXIT_VALID, EXIT_INVALID, EXIT_BAD_INPUT = 0, 1, 2
 
 
@@ -104,28 +106,10 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text}'") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {value}")
-    return value
 
 
 def _positive_int(text: str) -> int:
-    value = _non_negative_int(text)
+    value = non_negative_int(text)
     if value == 0:
         raise argparse.ArgumentTypeError("must be at least 1")
     return value
@@ -143,7 +127,7 @@ def add_policy_commands(subparsers) -> None:
     )
     validate.add_argument("policy_file", metavar="POLICY_FILE", help="a stamp-policy/1 JSON file")
     validate.add_argument("--json", action="store_true", help="print one JSON object")
-    validate.add_argument("--time-limit", type=_positive_float, default=math.inf, metavar="S",
+    validate.add_argument("--time-limit", type=positive_float, default=math.inf, metavar="S",
                           help="stop replaying after S seconds (the file is then invalid)")
     validate.set_defaults(run=_cmd_validate)
 
@@ -156,13 +140,13 @@ def add_policy_commands(subparsers) -> None:
     )
     render.add_argument("policy_file", metavar="POLICY_FILE", help="a stamp-policy/1 JSON file")
     render.add_argument("--out", required=True, metavar="FILE", help="output .gif, .png or directory")
-    render.add_argument("--branch", type=_non_negative_int, default=0, metavar="N",
+    render.add_argument("--branch", type=non_negative_int, default=0, metavar="N",
                         help="the N-th RTL path, depth first in file order (default 0)")
     render.add_argument("--size", type=_size, default=(320, 240), metavar="WxH",
                         help="image size in pixels (default 320x240)")
     render.add_argument("--max-frames", type=_positive_int, default=90, metavar="N",
                         help="at most N frames (default 90)")
-    render.add_argument("--fps", type=_positive_float, default=15.0, help="GIF frame rate (default 15)")
+    render.add_argument("--fps", type=positive_float, default=15.0, help="GIF frame rate (default 15)")
     render.add_argument("--camera", type=float, nargs=3, default=None,
                         metavar=("YAW", "PITCH", "DISTANCE"),
                         help="camera yaw and pitch (degrees) and distance (m) around the scene")

@@ -12,6 +12,7 @@ import heapq
 import math
 from dataclasses import dataclass
 
+from common.bitset import bits
 from common.conditions import is_false, relaxed_positive
 from common.effects import certain_cost, relaxed_units
 from common.grounding import GroundTask
@@ -60,14 +61,10 @@ class HMax:
         self._by_atom: dict[int, list[int]] = {}
         self._pre_counts = []
         for i, u in enumerate(self.units):
-            count = 0
-            mask = u.pre
-            while mask:
-                low = mask & -mask
-                self._by_atom.setdefault(low.bit_length() - 1, []).append(i)
-                count += 1
-                mask ^= low
-            self._pre_counts.append(count)
+            pre = bits(u.pre)
+            for atom in pre:
+                self._by_atom.setdefault(atom, []).append(i)
+            self._pre_counts.append(len(pre))
 
     def steps(self, state: int) -> float:
         """h-max with every action costing 1: a lower bound on the number of actions to the goal."""
@@ -111,15 +108,11 @@ class HMax:
             return 0.0
         dist: dict[int, float] = {}
         heap: list[tuple[float, int]] = []
-        mask = state
-        while mask:
-            low = mask & -mask
-            heap.append((0.0, low.bit_length() - 1))
-            mask ^= low
+        heap.extend((0.0, atom) for atom in bits(state))
         remaining = list(self._pre_counts)
         ready = [i for i, n in enumerate(remaining) if n == 0]
         for i in ready:
-            for atom in _bits(self.units[i].add):
+            for atom in bits(self.units[i].add):
                 heap.append((self.units[i].cost, atom))
         heapq.heapify(heap)
         goal_left = goal & ~state
@@ -135,16 +128,8 @@ class HMax:
                 remaining[i] -= 1
                 if remaining[i] == 0:
                     unit = self.units[i]
-                    for added in _bits(unit.add):
+                    for added in bits(unit.add):
                         if added not in dist:
                             heapq.heappush(heap, (d + unit.cost, added))
         return INFINITY
 
-
-def _bits(mask: int) -> list[int]:
-    bits = []
-    while mask:
-        low = mask & -mask
-        bits.append(low.bit_length() - 1)
-        mask ^= low
-    return bits
