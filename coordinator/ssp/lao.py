@@ -176,6 +176,7 @@ class LAOStar:
     def _backup(self, key: Hashable, node: _Node) -> tuple[float, float, bool]:
         """Bellman backup of one expanded node; returns the changes of its P and C, and whether
         its greedy action changed."""
+        old_p = node.p  # read first: a collapsed set writes its P into every member below
         best, bp, bc = -1, -1.0, INFINITY
         for i, t in enumerate(node.transitions):
             qp, qc = self._q(t)
@@ -188,7 +189,7 @@ class LAOStar:
                 self.nodes[member].p = bp
         if bp <= TIE:  # no way to the goal: a dead end, execution stops here
             bp, bc, best = 0.0, 0.0, -1
-        changes = (abs(bp - node.p), abs(bc - node.c) if bc < INFINITY and node.c < INFINITY else 0.0,
+        changes = (abs(bp - old_p), abs(bc - node.c) if bc < INFINITY and node.c < INFINITY else 0.0,
                    best != node.best)
         node.p, node.c, node.best = bp, bc, best
         return changes
