@@ -62,7 +62,7 @@ def _alarm(signum, frame):  # noqa: ANN001 - signal handler signature
 
 
 def measure(name: str, files: list[Path], limit_s: int) -> Row:
-    """Times of one file; a file over ``limit_s`` seconds gets ``inf`` and -1 sizes."""
+    """Times of one file; a file over ``limit_s`` seconds gets an infinite time and -1 sizes."""
     signal.signal(signal.SIGALRM, _alarm)
     signal.alarm(limit_s)
     start = time.perf_counter()
@@ -72,7 +72,7 @@ def measure(name: str, files: list[Path], limit_s: int) -> Row:
         task = ground(parsed)
         done = time.perf_counter()
     except _Timeout:
-        return Row(name, time.perf_counter() - start, float("inf"), -1, -1)
+        return Row(name, float("nan"), float("inf"), -1, -1)  # no split of the time is known
     finally:
         signal.alarm(0)
     return Row(name, parsed_at - start, done - parsed_at, len(task.atoms), len(task.actions))
