@@ -35,7 +35,7 @@ class Row:
 
     @property
     def total_s(self) -> float:
-        return self.parse_s + self.ground_s
+        return float("inf") if self.ground_s == float("inf") else self.parse_s + self.ground_s
 
 
 def problem_files(root: Path) -> list[tuple[str, list[Path]]]:
