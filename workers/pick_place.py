@@ -335,6 +335,16 @@ Attempt = tuple[tuple[Segment, ...], tuple[tuple[str, Any], ...], dict[str, Conc
 """A successful candidate before packaging: segments, values, successor by outcome name."""
 
 
+def _concretization(action, expected, found) -> ActionConcretization:  # noqa: ANN001
+    """The concretization of ``action`` from a successful try: its segments and values, and the
+    successor state of every abstract outcome the action has."""
+    segments, values, successors = found
+    return ActionConcretization(
+        action, values, segments,
+        tuple(OutcomeState(o.name, o.probability, o.effect, successors[o.name]) for o in expected),
+    )
+
+
 def _try_pick(setting: _Setting, state: ConcreteState, action: ActionRef, role: dict[str, str],
               grasp: GraspSample, rng: random.Random, ctx: RefineContext) -> Attempt | Failure:
     """One pick candidate for ``grasp`` (see the module docstring)."""
@@ -404,12 +414,7 @@ def _generate_pick(setting: _Setting, state: ConcreteState, action: ActionRef,
         if isinstance(found, Failure):
             yield found
             continue
-        segments, values, successors = found
-        yield ActionConcretization(
-            action, values, segments,
-            tuple(OutcomeState(o.name, o.probability, o.effect, successors[o.name])
-                  for o in expected),
-        )
+        yield _concretization(action, expected, found)
 
 
 def _robot_xy(setting: _Setting, state: ConcreteState) -> tuple[float, float]:
@@ -513,12 +518,7 @@ def _generate_place(setting: _Setting, state: ConcreteState, action: ActionRef,
         if isinstance(found, Failure):
             yield found
             continue
-        segments, values, successors = found
-        yield ActionConcretization(
-            action, values, segments,
-            tuple(OutcomeState(o.name, o.probability, o.effect, successors[o.name])
-                  for o in expected),
-        )
+        yield _concretization(action, expected, found)
 
 
 # -- the library ----------------------------------------------------------------------------------
