@@ -39,12 +39,24 @@ class UnknownDomainError(LookupError):
     """A job names a refiner library this worker does not know."""
 
 
+def known_refiners() -> dict[str, str]:
+    """Refiner libraries this worker can load: the built-in ones and those registered in the
+    ``stamp.refiners`` entry-point group (name -> ``module:factory``)."""
+    from importlib.metadata import entry_points
+
+    known = dict(BUILTIN_REFINERS)
+    for ep in entry_points(group="stamp.refiners"):
+        known[ep.name] = ep.value
+    return known
+
+
 def resolve_builtin(domain: str) -> RefinerFactory:
-    """The factory of a built-in refiner library (see :data:`BUILTIN_REFINERS`)."""
-    target = BUILTIN_REFINERS.get(domain)
+    """The factory of a known refiner library (see :func:`known_refiners`)."""
+    known = known_refiners()
+    target = known.get(domain)
     if target is None:
         raise UnknownDomainError(
-            f"no refiners for domain {domain!r} (known: {', '.join(sorted(BUILTIN_REFINERS))})"
+            f"no refiners for domain {domain!r} (known: {', '.join(sorted(known))})"
         )
     module, _, name = target.partition(":")
     return getattr(importlib.import_module(module), name)

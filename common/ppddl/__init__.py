@@ -4,6 +4,6 @@
 """
 
 from common.ppddl.errors import PPDDLError, SourceLocation
-from common.ppddl.parser import ParsedFiles, load
+from common.ppddl.parser import ParsedFiles, load, load_texts
 
-__all__ = ["PPDDLError", "ParsedFiles", "SourceLocation", "load"]
+__all__ = ["PPDDLError", "ParsedFiles", "SourceLocation", "load", "load_texts"]

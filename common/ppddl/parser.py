@@ -43,16 +43,25 @@ def load(paths: Iterable[str | Path]) -> ParsedFiles:
 
     Files may be given in any order; each may contain a domain, a problem or both.
     """
-    domains: list[tuple[SList, str]] = []
-    problems: list[tuple[SList, str]] = []
-    first_path = ""
+    sources = []
     for raw in paths:
         path = str(raw)
-        first_path = first_path or path
         try:
             text = Path(path).read_text(encoding="utf-8", errors="replace")
         except OSError as exc:
             raise PPDDLError(f"cannot read file: {exc.strerror or exc}", SourceLocation(path, 1, 1)) from exc
+        sources.append((text, path))
+    return load_texts(sources)
+
+
+def load_texts(sources: Iterable[tuple[str, str]]) -> ParsedFiles:
+    """:func:`load` for PPDDL held in memory: ``(text, name)`` pairs, ``name`` standing for the
+    file in error messages (a domain package's generated model, say)."""
+    domains: list[tuple[SList, str]] = []
+    problems: list[tuple[SList, str]] = []
+    first_path = ""
+    for text, path in sources:
+        first_path = first_path or path
         for expr in read_sexprs(text, path):
             kind = _define_kind(expr)
             (domains if kind == "domain" else problems).append((expr, path))
