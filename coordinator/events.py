@@ -1,0 +1,41 @@
+"""What the worker side tells the coordinator's loop: a job answered, a job lost, a worker come
+or gone. ``coordinator.worker_pool.WorkerPool.events`` returns these; so does any other
+dispatcher (a test's in-process one)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from common.refinement import RefinementJob, RefinementResult
+
+
+@dataclass(frozen=True)
+class JobDone:
+    """A worker answered a job. ``stale``: the job was no longer tracked (declared lost and
+    answered late, or answered twice); the loop merges results idempotently by job and attempt."""
+
+    worker_id: str
+    result: RefinementResult
+    stale: bool = False
+
+
+@dataclass(frozen=True)
+class JobLost:
+    """A job will not be answered: its worker left, or it overran its budget."""
+
+    worker_id: str
+    job: RefinementJob
+    reason: str
+
+
+@dataclass(frozen=True)
+class WorkerJoined:
+    worker_id: str
+
+
+@dataclass(frozen=True)
+class WorkerLeft:
+    worker_id: str
+
+
+PoolEvent = JobDone | JobLost | WorkerJoined | WorkerLeft

@@ -1,0 +1,188 @@
+"""The refined policy as a DAG over (abstract state, concrete state) nodes.
+
+Every node has a concrete state: the DAG holds exactly what refinement has reached, so its size
+is linear in the refined actions, never in the number of RTL paths. A node is
+
+- ``refined``: the action it takes is concretized (:class:`RefinedEdge`); it has one child per
+  named outcome of the action;
+- ``frontier``: the plan acts here but the action is not refined yet; below it the policy tree is
+  the plan unrolled (``coordinator.plan_eval``), not stored;
+- ``replanning``: failure facts were added to its abstract state and the solver is replanning
+  from it;
+- a leaf: ``goal``, ``dead_end`` (the plan has no action: the goal is out of reach) or
+  ``cutoff`` (the horizon or the depth bound ran out).
+
+**Merging equal nodes** (the design's section 5): a child is looked up by its *arrival key*, the
+abstract state the outcome leads to, the canonical digest of its concrete state, its depth and
+the steps left; an outcome arriving at an existing key links to that node, so its subtree is
+refined once for every parent. Depth is part of the key, which keeps the graph acyclic (every edge
+goes one level down), so one pass in depth order computes reach probabilities and one pass in
+reverse computes coverage. Failure facts added to a node later change its abstract state, not its
+arrival key: a second arrival at the same place meets the facts already learned.
+
+**Coverage** is the probability that an execution of the policy stays on refined edges until it
+reaches a goal leaf: 1 at a goal leaf, the outcome-weighted sum over children at a refined node,
+0 anywhere else. Refined edges are never removed and refinement only turns frontier nodes into
+refined ones, so coverage never decreases.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Literal
+
+from common.concrete_state import ConcreteState
+from common.outcome_match import MatchedOutcome
+from common.refinement import ActionConcretization
+
+NodeKind = Literal["refined", "frontier", "replanning", "goal", "dead_end", "cutoff"]
+LEAF_KINDS = ("goal", "dead_end", "cutoff")
+
+
+@dataclass(eq=False)
+class RefinedEdge:
+    """A node's concretized action: the concretization and a child per named outcome."""
+
+    concretization: ActionConcretization
+    children: tuple[tuple[MatchedOutcome, DagNode], ...]
+    job_id: str
+
+
+@dataclass(eq=False)
+class DagNode:
+    """One node (see the module docstring). ``plan_id`` names the PRG node whose plan governs the
+    node; ``lease`` the job refining from it, if any; ``failures`` counts refinements from it that
+    failed without teaching the abstraction anything."""
+
+    id: int
+    abstract: int
+    concrete: ConcreteState
+    depth: int
+    steps_left: int | None
+    plan_id: int
+    kind: NodeKind
+    action: int | None = None
+    edge: RefinedEdge | None = None
+    parents: list[tuple[DagNode, float]] = field(default_factory=list)
+    lease: str | None = None
+    failures: int = 0
+    attempts: int = 0
+
+
+ArrivalKey = tuple[int, str, int, int | None]
+
+
+@dataclass(frozen=True)
+class DagTotals:
+    """The DAG's aggregates (see :meth:`PolicyDag.totals`)."""
+
+    coverage: float
+    goal_probability: float
+    refined_paths: int
+    total_paths: int
+    reach: dict[int, float]
+
+
+FrontierValue = Callable[[DagNode], tuple[float, int]]
+"""``(goal probability, RTL path count)`` of the unrolled plan below a frontier or replanning
+node."""
+
+
+class PolicyDag:
+    """The refined DAG of one problem (see the module docstring)."""
+
+    def __init__(self, root_abstract: int, root_concrete: ConcreteState, steps_left: int | None,
+                 plan_id: int, kind: NodeKind, action: int | None) -> None:
+        self.nodes: list[DagNode] = []
+        self._index: dict[ArrivalKey, DagNode] = {}
+        self.root = self._add(root_abstract, root_concrete, 0, steps_left, plan_id, kind, action)
+        self.merges = 0
+        """Outcomes that arrived at an existing node (structure refined once, used twice)."""
+
+    def _add(self, abstract: int, concrete: ConcreteState, depth: int, steps_left: int | None,
+             plan_id: int, kind: NodeKind, action: int | None) -> DagNode:
+        node = DagNode(len(self.nodes), abstract, concrete, depth, steps_left, plan_id, kind, action)
+        self.nodes.append(node)
+        self._index[(abstract, concrete.digest(), depth, steps_left)] = node
+        return node
+
+    def find(self, abstract: int, concrete: ConcreteState, depth: int,
+             steps_left: int | None) -> DagNode | None:
+        """The node with this arrival key, if any."""
+        return self._index.get((abstract, concrete.digest(), depth, steps_left))
+
+    def refine(
+        self,
+        node: DagNode,
+        concretization: ActionConcretization,
+        outcomes: tuple[MatchedOutcome, ...],
+        job_id: str,
+        classify: Callable[[int, int, int | None, int], tuple[NodeKind, int | None]],
+    ) -> list[DagNode]:
+        """Attach a refined edge to frontier ``node``: one child per outcome, each an existing node
+        with the same arrival key or a new one whose kind and action ``classify(abstract, depth,
+        steps_left, plan_id)`` gives. Returns the children in outcome order."""
+        if node.kind != "frontier" or node.edge is not None:
+            raise ValueError(f"node {node.id} is {node.kind}, not an unrefined frontier node")
+        steps_left = None if node.steps_left is None else node.steps_left - 1
+        children = []
+        for outcome in outcomes:
+            state = concretization.outcome(outcome.name).state
+            child = self.find(outcome.successor, state, node.depth + 1, steps_left)
+            if child is None:
+                kind, action = classify(outcome.successor, node.depth + 1, steps_left, node.plan_id)
+                child = self._add(outcome.successor, state, node.depth + 1, steps_left,
+                                  node.plan_id, kind, action)
+            else:
+                self.merges += 1
+            child.parents.append((node, outcome.probability))
+            children.append(child)
+        node.edge = RefinedEdge(concretization, tuple(zip(outcomes, children)), job_id)
+        node.kind = "refined"
+        return children
+
+    def in_depth_order(self) -> list[DagNode]:
+        """Nodes sorted by depth (a topological order: every edge goes one level down)."""
+        return sorted(self.nodes, key=lambda n: n.depth)
+
+    def frontier(self) -> Iterator[DagNode]:
+        """Nodes whose action waits for refinement."""
+        return (n for n in self.nodes if n.kind == "frontier")
+
+    def totals(self, frontier_value: FrontierValue) -> DagTotals:
+        """Coverage, goal probability of the current policy, refined and total RTL path counts,
+        and every node's reach probability."""
+        order = self.in_depth_order()
+        reach = {n.id: 0.0 for n in order}
+        reach[self.root.id] = 1.0
+        for n in order:
+            if n.edge is not None:
+                for outcome, child in n.edge.children:
+                    reach[child.id] += reach[n.id] * outcome.probability
+        cover: dict[int, float] = {}
+        value: dict[int, float] = {}
+        refined_paths: dict[int, int] = {}
+        paths: dict[int, int] = {}
+        for n in reversed(order):
+            if n.edge is not None:
+                cover[n.id] = sum(o.probability * cover[c.id] for o, c in n.edge.children)
+                value[n.id] = sum(o.probability * value[c.id] for o, c in n.edge.children)
+                refined_paths[n.id] = sum(refined_paths[c.id] for _, c in n.edge.children)
+                paths[n.id] = sum(paths[c.id] for _, c in n.edge.children)
+            elif n.kind in LEAF_KINDS:
+                goal = n.kind == "goal"
+                cover[n.id] = value[n.id] = 1.0 if goal else 0.0
+                refined_paths[n.id] = 1 if goal else 0
+                paths[n.id] = 1
+            else:
+                probability, count = frontier_value(n)
+                cover[n.id] = 0.0
+                value[n.id] = probability
+                refined_paths[n.id] = 0
+                paths[n.id] = count
+        r = self.root.id
+        return DagTotals(cover[r], value[r], refined_paths[r], paths[r], reach)
+
+    def refined_edges(self) -> int:
+        return sum(1 for n in self.nodes if n.edge is not None)

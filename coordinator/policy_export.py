@@ -1,0 +1,44 @@
+"""The refined DAG of a solve as a ``stamp-policy/1`` file (``stamp solve --out``).
+
+Every DAG node becomes a policy node with its concrete state and abstract atoms; a refined node
+gets its edge (action, values, trajectory, and one outcome per named outcome with its probability,
+abstract effect and child), leaves keep their kind, and a node whose action is not refined yet is
+an ``open`` leaf (the policy goes on below it, nothing below it is in the file). Shared nodes stay
+shared, so the file is as small as the DAG. ``stamp validate`` on the file reports the solve's
+coverage as its ``covered_probability``.
+"""
+
+from __future__ import annotations
+
+from common.policy_file import PolicyEdge, PolicyFile, PolicyNode, PolicyOutcome
+from coordinator.hplan import HPlan
+
+LEAF_OF_KIND = {"goal": "goal", "dead_end": "dead_end", "cutoff": "cutoff",
+                "frontier": "open", "replanning": "open"}
+
+
+def policy_file(solve: HPlan) -> PolicyFile:
+    """The policy file of ``solve`` as it stands (see the module docstring)."""
+    task = solve.model.task
+    nodes = []
+    for n in solve.dag.nodes:
+        atoms = tuple(sorted(task.atoms_of(n.abstract)))
+        if n.edge is None:
+            nodes.append(PolicyNode(n.id, n.concrete, atoms, LEAF_OF_KIND[n.kind]))  # type: ignore[arg-type]
+            continue
+        conc = n.edge.concretization
+        effects = {o.name: o.effect for o in solve.instance.outcomes(conc.action)}
+        outcomes = tuple(
+            PolicyOutcome(o.name, o.probability, effects[o.name], child.id)
+            for o, child in n.edge.children
+        )
+        edge = PolicyEdge(conc.action, True, conc.values, conc.segments, outcomes)
+        nodes.append(PolicyNode(n.id, n.concrete, atoms, None, edge))
+    summary = solve.summary()
+    stats = tuple((k, summary[k]) for k in (
+        "status", "coverage", "goal_probability", "refined_paths", "total_paths", "prg_nodes",
+        "dag_nodes", "refined_actions", "time_s", "seed", "order"))
+    problem = (("domain", solve.instance.domain), ("name", solve.instance.name),
+               ("key", solve.instance.key))
+    return PolicyFile(solve.instance.scene, solve.instance.goal, solve.dag.root.id, tuple(nodes),
+                      problem, stats + (("prg", solve.prg.to_plain()),))

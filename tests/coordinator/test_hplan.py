@@ -1,0 +1,172 @@
+"""The coordinator's loop on toy problems with scripted refiners: p/c order, leases under
+concurrency, monotone coverage, DAG sharing, replanning after a failure, exploration."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from common.policy_file import policy_from_plain, policy_to_plain
+from coordinator.hplan import HPlan, SolveOptions
+from coordinator.policy_export import policy_file
+from tests.coordinator.toy import FakeDispatcher, instance
+
+ROUTES = instance(
+    "routes", "g m - loc r1 r2 r3 - traj",
+    ["(at s)", "(link s g r1)", "(link s m r2)", "(link m g r3)"], "(at g)", ["(at s)"])
+"""s -r1-> g directly (the first plan), or s -r2-> m -r3-> g."""
+TOSS = instance(
+    "toss", "g - loc rh rt - traj",
+    ["(at s)", "(link h g rh)", "(slow rh)", "(link t g rt)"], "(at g)", ["(at s)"])
+"""A toss lands on h (0.8), whose way on is slow (c = 100), or t (0.2), whose way is fast."""
+GATHER = instance(
+    "gather", "m x y g - loc r1 r2 r3 r4 r5 - traj",
+    ["(at s)", "(link h m r1)", "(link t m r2)", "(link m x r3)", "(link x y r4)",
+     "(link y g r5)"], "(at g)", ["(at s)"])
+"""Both toss outcomes meet again at m, then three more moves: the tail is refined once."""
+COINS = instance(
+    "coins", "c1 c2 c3 c4 - coin", [],
+    "(and (flipped c1) (flipped c2) (flipped c3) (flipped c4))", [])
+"""Four fair coins: 16 RTL paths, many frontier nodes at once."""
+
+
+def run(problem, dispatcher, **options):
+    solve = HPlan(problem, dispatcher, SolveOptions(**{"time_limit": 20.0, **options}))
+    snaps = list(solve.run())
+    return solve, snaps
+
+
+def tree_paths(solve):
+    """(probability, leaf kind) of every RTL path of the refined DAG unfolded into a tree,
+    computed by plain enumeration (not by the DAG's dynamic programme)."""
+    out = []
+
+    def walk(node, p):
+        if node.edge is None:
+            out.append((p, node.kind))
+            return
+        for outcome, child in node.edge.children:
+            walk(child, p * outcome.probability)
+
+    walk(solve.dag.root, 1.0)
+    return out
+
+
+def assert_monotone(snaps):
+    coverage = [s.coverage for s in snaps]
+    assert coverage == sorted(coverage), coverage
+
+
+def test_replans_after_a_failure_with_facts():
+    blocked = lambda a, n: ("(blocked r1)",) if a.args[-1:] == ("r1",) else None  # noqa: E731
+    solve, snaps = run(ROUTES, FakeDispatcher(fail=blocked))
+    assert solve.status == "solved"
+    assert snaps[-1].coverage == pytest.approx(1.0)
+    assert solve.stats.facts_learned == ["(blocked r1)"]
+    assert len(solve.prg) == 2
+    edge = solve.prg.nodes[1].edge
+    assert edge.facts == ("(blocked r1)",) and edge.depth == 0 and edge.parent == 0
+    actions = [n.edge.concretization.action.name for n in solve.dag.nodes if n.edge is not None]
+    assert actions == ["(move s m r2)", "(move m g r3)"]
+
+
+def test_lazy_abstraction_also_replans():
+    blocked = lambda a, n: ("(blocked r1)",) if a.args[-1:] == ("r1",) else None  # noqa: E731
+    solve, _ = run(ROUTES, FakeDispatcher(fail=blocked), abstraction="lazy")
+    assert solve.status == "solved" and solve.stats.replans == 1
+
+
+def test_exploration_reaches_a_solution_the_first_policy_cannot():
+    # r1 never refines and its failures teach nothing: only trying another action helps.
+    stuck = lambda a, n: () if a.args[-1:] == ("r1",) else None  # noqa: E731
+    without, _ = run(ROUTES, FakeDispatcher(fail=stuck), explore=0.0, time_limit=1.0)
+    assert without.status == "timeout" and without.totals().coverage == 0.0
+    solve, snaps = run(ROUTES, FakeDispatcher(fail=stuck), explore=0.5, seed=3)
+    assert solve.status == "solved", solve.summary()
+    assert solve.stats.explorations >= 1
+    assert snaps[-1].coverage == pytest.approx(1.0)
+
+
+def test_pc_order_refines_the_cheap_likely_enough_branch_first():
+    dispatcher = FakeDispatcher()
+    solve, snaps = run(TOSS, dispatcher)
+    first, second = dispatcher.submitted[:2]
+    # heads: p/c = 0.8 / (2 * 100); tails: 0.2 / (2 * 1): tails first.
+    assert [s.outcome for s in first.steps] == ["tails", "ok"]
+    assert [s.action.schema for s in second.steps] == ["crawl"]
+    covered = [s.coverage for s in snaps if s.jobs_done == 1]
+    assert covered and covered[-1] == pytest.approx(0.2)
+    assert solve.status == "solved" and snaps[-1].coverage == pytest.approx(1.0)
+
+
+def test_random_order_also_solves():
+    solve, snaps = run(TOSS, FakeDispatcher(), order="random", seed=5)
+    assert solve.status == "solved"
+    assert_monotone(snaps)
+
+
+def test_equal_nodes_share_one_refined_subtree():
+    solve, snaps = run(GATHER, FakeDispatcher())
+    assert solve.status == "solved"
+    assert solve.dag.merges == 1
+    # toss, two moves to m, then m -> x -> y -> g once: 6 refined actions, not 9.
+    assert solve.stats.refined_actions == 6 == solve.dag.refined_edges()
+    assert snaps[-1].refined_paths == 2 == snaps[-1].total_paths
+    paths = tree_paths(solve)
+    assert math.fsum(p for p, k in paths if k == "goal") == pytest.approx(1.0)
+    plain = policy_to_plain(policy_file(solve))
+    again = policy_from_plain(plain)
+    assert len(again.nodes) == len(solve.dag.nodes)
+    children = [o.child for n in again.nodes if n.edge for o in n.edge.outcomes]
+    assert len(children) > len(set(children))  # one node with two parents
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 10_000), workers=st.integers(2, 8),
+       max_steps=st.one_of(st.none(), st.integers(1, 3)),
+       lose=st.sampled_from([0.0, 0.2]), order=st.sampled_from(["pc", "random"]))
+def test_leases_are_exclusive_and_coverage_monotone_under_concurrency(seed, workers, max_steps,
+                                                                      lose, order):
+    dispatcher = FakeDispatcher(workers_count=workers, seed=seed, lose_probability=lose,
+                                max_steps=max_steps)
+    solve = HPlan(COINS, dispatcher, SolveOptions(seed=seed, order=order, time_limit=20.0))
+    snaps = []
+    for snap in solve.run():
+        leased = [lease.node.id for lease in solve._leases.values()]
+        assert len(leased) == len(set(leased)), "two jobs refine from one node"
+        assert all(solve.dag.nodes[i].kind == "frontier" for i in leased)
+        snaps.append(snap)
+    assert solve.status == "solved"
+    assert_monotone(snaps)
+    paths = tree_paths(solve)
+    assert len(paths) == 16 == snaps[-1].refined_paths == snaps[-1].total_paths
+    assert math.fsum(p for p, _ in paths) == pytest.approx(1.0)
+    # Each of the 15 internal nodes of the coin tree was refined exactly once.
+    assert solve.dag.refined_edges() == 15 == solve.stats.refined_actions
+    if workers > 1:
+        assert dispatcher.max_in_flight > 1
+
+
+def test_coverage_is_what_the_tree_enumeration_says_at_every_step():
+    dispatcher = FakeDispatcher(workers_count=3, seed=1, max_steps=1)
+    solve = HPlan(COINS, dispatcher, SolveOptions(time_limit=20.0))
+    for snap in solve.run():
+        expected = math.fsum(p for p, kind in tree_paths(solve) if kind == "goal")
+        assert snap.coverage == pytest.approx(expected, abs=1e-12)
+        assert snap.goal_probability == pytest.approx(1.0)
+
+
+def test_unreachable_goal_is_infeasible_at_once():
+    dead = instance("dead", "g - loc", ["(at s)"], "(at g)", ["(at s)"])
+    solve, snaps = run(dead, FakeDispatcher())
+    assert solve.status == "infeasible" and snaps[-1].goal_probability == 0.0
+    assert solve.stats.jobs_submitted == 0
+
+
+def test_target_coverage_stops_early_as_partial():
+    solve, snaps = run(TOSS, FakeDispatcher(), target_coverage=0.15)
+    assert solve.status == "partial"
+    assert snaps[-1].coverage == pytest.approx(0.2)
