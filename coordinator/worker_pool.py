@@ -1,0 +1,361 @@
+"""The coordinator's view of its workers: who is there, who is busy, what came back, what was lost.
+
+A :class:`WorkerPool` lives on the coordinator's open zenoh session (the one that listens for
+workers; see :mod:`common.transport`). It subscribes to the workers' liveliness tokens (with
+history, so workers that joined before the pool are seen) and to every worker's results, and
+sends jobs to workers' job keys.
+
+Threading: zenoh calls the pool's callbacks in its own threads, and they only put what arrived on
+a thread-safe queue. Every state change happens in the caller's thread, inside :meth:`events` and
+:meth:`submit`; the pool is not meant to be used from several threads at once.
+
+Semantics:
+
+- one job per worker at a time; :meth:`submit` returns ``None`` when no worker is idle;
+- a job is *lost* (:class:`JobLost`) when its worker leaves (its liveliness token goes: the process
+  ended, or hung for longer than the lease) or when no answer came within
+  ``job.budget.max_time + grace`` seconds of sending it. A worker whose job overran is not given
+  another one until it answers (its late answer, if it comes, is delivered as a *stale*
+  :class:`JobDone`);
+- a result is *fresh* when it answers the job its worker holds, else ``stale=True`` (a job
+  already declared lost, a result from a worker the pool does not know): the coordinator merges
+  results idempotently by ``(job_id, attempt)`` or drops them. A job may thus run more than once;
+- results that do not decode (malformed, another protocol version) are logged and dropped.
+
+The events are those of :mod:`coordinator.events` (:class:`JobDone`, :class:`JobLost`,
+:class:`WorkerJoined`, :class:`WorkerLeft`), which the coordinator's loop reads from any
+dispatcher.
+
+No PyBullet, no OMPL: the coordinator imports this.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Literal, Self
+
+import zenoh
+
+from common.refinement import PROTOCOL_VERSION, RefinementJob, RefinementResult, WireFormatError
+from common.transport import DEFAULT_NAMESPACE, Keys, WorkerHello, split_worker_id
+from coordinator.events import JobDone, JobLost, PoolEvent, WorkerJoined, WorkerLeft
+
+__all__ = ["JobDone", "JobLost", "PoolEvent", "WorkerInfo", "WorkerJoined", "WorkerLeft",
+           "WorkerPool"]
+
+log = logging.getLogger(__name__)
+
+DEFAULT_GRACE_S = 10.0
+"""Seconds a job may run beyond its ``budget.max_time`` (world building, transport) before the
+pool declares it lost. Dead and hung workers are found sooner, by their liveliness token."""
+INFO_TIMEOUT_S = 10.0
+"""How long the pool waits for a worker's answer to its info query."""
+
+
+WorkerState = Literal["idle", "busy", "overdue"]
+
+
+@dataclass
+class WorkerInfo:
+    """One worker as the pool sees it; plain data (:meth:`to_plain` is JSON-able).
+
+    ``state``: ``idle`` (can take a job), ``busy`` (holds ``job_id``/``job_attempt`` since
+    ``job_sent_at``), ``overdue`` (its last job was declared lost for want of an answer; it gets
+    no job until it answers). ``host``, ``pid``, ``refiners`` and ``protocol`` come from the
+    worker's hello (``None`` until it has answered; ``host`` and ``pid`` are read from the id
+    before that when it has the default form). ``jobs_done`` counts the results received from it
+    (stale ones included). Times are seconds since the epoch.
+    """
+
+    worker_id: str
+    joined_at: float
+    state: WorkerState = "idle"
+    host: str | None = None
+    pid: int | None = None
+    refiners: list[str] | None = None
+    protocol: int | None = None
+    job_id: str | None = None
+    job_attempt: int | None = None
+    job_sent_at: float | None = None
+    jobs_done: int = 0
+    last_result_at: float | None = None
+
+    def to_plain(self) -> dict:
+        """The fields as a JSON-able dict."""
+        return asdict(self)
+
+
+@dataclass
+class _Lease:
+    job: RefinementJob
+    sent_at: float  # wall clock, for WorkerInfo
+    deadline: float  # monotonic
+
+
+@dataclass
+class _Worker:
+    info: WorkerInfo
+    lease: _Lease | None = None
+    overdue: tuple[str, int] | None = None  # (job_id, attempt) lost for want of an answer
+    last_problem: str | None = None
+    idle_since: float = field(default_factory=time.monotonic)
+
+    @property
+    def idle(self) -> bool:
+        return self.lease is None and self.overdue is None
+
+
+class WorkerPool:
+    """Workers on ``session`` under ``namespace`` (see the module docstring).
+
+    ``grace``: seconds beyond a job's ``budget.max_time`` before it counts as lost (read at each
+    :meth:`submit`, so it may be changed). The session stays the caller's: :meth:`close`
+    undeclares what the pool declared and leaves the session open.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        namespace: str = DEFAULT_NAMESPACE,
+        *,
+        grace: float = DEFAULT_GRACE_S,
+    ) -> None:
+        self._session = session
+        self._keys = Keys(namespace)
+        self.grace = grace
+        self._inbox: queue.SimpleQueue[tuple] = queue.SimpleQueue()
+        self._workers: dict[str, _Worker] = {}
+        self._pending: list[PoolEvent] = []
+        self._closed = False
+        inbox = self._inbox  # the callbacks hold the queue only, never the pool
+        self._results = session.declare_subscriber(
+            self._keys.all_results,
+            lambda sample: inbox.put(("result", str(sample.key_expr), sample.payload.to_bytes())),
+        )
+        self._liveliness = session.liveliness().declare_subscriber(
+            self._keys.all_workers,
+            lambda sample: inbox.put(("live", str(sample.key_expr), sample.kind)),
+            history=True,
+        )
+
+    # -- the caller's API -------------------------------------------------------------------
+
+    def submit(self, job: RefinementJob, *, worker_id: str | None = None) -> str | None:
+        """Send ``job`` to an idle worker and return its id, or ``None`` if none is idle.
+
+        With ``worker_id``, only that worker is considered. Otherwise the pool prefers a worker
+        that last ran the same problem (its world is cached), then the one idle the longest. A
+        worker whose hello says it speaks another job protocol is never chosen; the refiner
+        libraries in a hello (:attr:`WorkerInfo.refiners`) are information only: a worker given a
+        job it cannot load answers with a ``worker error`` result. ``ValueError`` if
+        ``(job_id, attempt)`` is already in flight.
+        """
+        self._check_open()
+        self._drain()
+        key = (job.job_id, job.attempt)
+        if any(w.lease and (w.lease.job.job_id, w.lease.job.attempt) == key
+               for w in self._workers.values()):
+            raise ValueError(f"job {job.job_id} attempt {job.attempt} is already in flight")
+        candidates = [w for w in self._workers.values() if w.idle and _speaks_our_protocol(w.info)]
+        if worker_id is not None:
+            candidates = [w for w in candidates if w.info.worker_id == worker_id]
+        if not candidates:
+            return None
+        chosen = min(candidates, key=lambda w: (w.last_problem != job.problem_key, w.idle_since))
+        target = chosen.info.worker_id
+        self._session.put(self._keys.job(target), job.to_msgpack(),
+                          congestion_control=zenoh.CongestionControl.BLOCK)
+        sent_at = time.time()
+        chosen.lease = _Lease(job, sent_at, time.monotonic() + job.budget.max_time + self.grace)
+        chosen.last_problem = job.problem_key
+        info = chosen.info
+        info.state, info.job_id, info.job_attempt, info.job_sent_at = (
+            "busy", job.job_id, job.attempt, sent_at)
+        log.debug("job %s (attempt %d) sent to %s", job.job_id, job.attempt, target)
+        return target
+
+    def events(self, timeout: float) -> list[PoolEvent]:
+        """What happened since the last call (in order), waiting up to ``timeout`` seconds for
+        at least one event; an empty list when nothing happened in that time."""
+        self._check_open()
+        end = time.monotonic() + max(timeout, 0.0)
+        while True:
+            self._drain()
+            self._expire()
+            if self._pending:
+                events, self._pending = self._pending, []
+                return events
+            now = time.monotonic()
+            if now >= end:
+                return []
+            wake = min([end] + [w.lease.deadline for w in self._workers.values() if w.lease])
+            try:
+                item = self._inbox.get(timeout=max(wake - now, 0.0))
+            except queue.Empty:
+                continue
+            self._handle(item)
+
+    def idle_workers(self) -> list[str]:
+        """Ids of the workers that can take a job now (as of the last :meth:`events` or
+        :meth:`submit`)."""
+        return [w.info.worker_id for w in self._workers.values() if w.idle]
+
+    def workers(self) -> list[WorkerInfo]:
+        """Every known worker, in joining order (copies: changing them changes nothing)."""
+        return [WorkerInfo(**asdict(w.info)) for w in self._workers.values()]
+
+    def close(self) -> None:
+        """Undeclare the pool's subscribers (idempotent); the session stays open."""
+        if self._closed:
+            return
+        self._closed = True
+        for declared in (self._results, self._liveliness):
+            try:
+                declared.undeclare()
+            except zenoh.ZError as exc:  # the session was closed first: nothing left to undo
+                log.debug("undeclare: %s", exc)
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- state changes, in the caller's thread ------------------------------------------------
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError("the worker pool is closed")
+
+    def _drain(self) -> None:
+        while True:
+            try:
+                item = self._inbox.get_nowait()
+            except queue.Empty:
+                return
+            self._handle(item)
+
+    def _handle(self, item: tuple) -> None:
+        kind = item[0]
+        if kind == "live":
+            self._on_liveliness(item[1], item[2])
+        elif kind == "result":
+            self._on_result(item[1], item[2])
+        elif kind == "info":
+            self._on_info(item[1], item[2])
+
+    def _on_liveliness(self, key: str, sample_kind: zenoh.SampleKind) -> None:
+        worker_id = self._keys.worker_id_in(key, "workers")
+        if worker_id is None:
+            log.warning("ignoring a liveliness token on %s", key)
+            return
+        if sample_kind == zenoh.SampleKind.PUT:
+            if worker_id in self._workers:
+                return
+            info = WorkerInfo(worker_id, joined_at=time.time())
+            parts = split_worker_id(worker_id)
+            if parts is not None:
+                info.host, info.pid = parts[0], parts[1]
+            self._workers[worker_id] = _Worker(info)
+            self._pending.append(WorkerJoined(worker_id))
+            log.info("worker %s joined", worker_id)
+            self._ask_info(worker_id)
+            return
+        worker = self._workers.pop(worker_id, None)
+        if worker is None:
+            return
+        if worker.lease is not None:
+            self._pending.append(JobLost(worker_id, worker.lease.job, "its worker left"))
+        self._pending.append(WorkerLeft(worker_id))
+        log.info("worker %s left", worker_id)
+
+    def _ask_info(self, worker_id: str) -> None:
+        inbox = self._inbox
+
+        def on_reply(reply: zenoh.Reply) -> None:
+            sample = reply.ok
+            if sample is not None:
+                inbox.put(("info", worker_id, sample.payload.to_bytes()))
+
+        try:
+            self._session.get(self._keys.info(worker_id), on_reply, timeout=INFO_TIMEOUT_S)
+        except zenoh.ZError as exc:
+            log.warning("cannot ask worker %s for its info: %s", worker_id, exc)
+
+    def _on_info(self, worker_id: str, payload: bytes) -> None:
+        worker = self._workers.get(worker_id)
+        if worker is None:
+            return
+        try:
+            hello = WorkerHello.from_msgpack(payload)
+        except WireFormatError as exc:
+            log.warning("worker %s: unreadable hello: %s", worker_id, exc)
+            return
+        info = worker.info
+        info.host, info.pid, info.refiners, info.protocol = (
+            hello.host, hello.pid, list(hello.refiners), hello.protocol)
+        if hello.protocol != PROTOCOL_VERSION:
+            log.warning("worker %s speaks job protocol %d, this coordinator %d: no jobs for it",
+                        worker_id, hello.protocol, PROTOCOL_VERSION)
+
+    def _on_result(self, key: str, payload: bytes) -> None:
+        worker_id = self._keys.worker_id_in(key, "results")
+        if worker_id is None:
+            log.warning("dropped a result on %s (not a worker's result key)", key)
+            return
+        try:
+            result = RefinementResult.from_msgpack(payload)
+        except WireFormatError as exc:
+            log.warning("dropped a result from %s: %s", worker_id, exc)
+            return
+        except Exception as exc:  # noqa: BLE001 - a bad payload must never take the pool down
+            log.warning("dropped a result from %s that does not decode: %r", worker_id, exc)
+            return
+        answer = (result.job_id, result.attempt)
+        worker = self._workers.get(worker_id)
+        stale = True
+        if worker is not None:
+            worker.info.jobs_done += 1
+            worker.info.last_result_at = time.time()
+            lease = worker.lease
+            if lease is not None and (lease.job.job_id, lease.job.attempt) == answer:
+                stale = False
+                worker.lease = None
+            elif worker.overdue == answer:
+                worker.overdue = None
+            if worker.idle:
+                worker.idle_since = time.monotonic()
+            _set_idle_state(worker)
+        if stale:
+            log.info("stale result for job %s (attempt %d) from %s", *answer, worker_id)
+        self._pending.append(JobDone(worker_id, result, stale))
+
+    def _expire(self) -> None:
+        now = time.monotonic()
+        for worker_id, worker in self._workers.items():
+            lease = worker.lease
+            if lease is None or now < lease.deadline:
+                continue
+            job = lease.job
+            worker.lease = None
+            worker.overdue = (job.job_id, job.attempt)
+            _set_idle_state(worker)
+            allowed = job.budget.max_time + self.grace
+            self._pending.append(JobLost(worker_id, job, f"no answer within {allowed:g} s"))
+            log.warning("job %s (attempt %d) on %s: no answer within %g s", job.job_id,
+                        job.attempt, worker_id, allowed)
+
+
+def _speaks_our_protocol(info: WorkerInfo) -> bool:
+    """Whether a worker reads our jobs (one that has not said yet counts as able)."""
+    return info.protocol is None or info.protocol == PROTOCOL_VERSION
+
+
+def _set_idle_state(worker: _Worker) -> None:
+    info = worker.info
+    if worker.lease is None:
+        info.job_id = info.job_attempt = info.job_sent_at = None
+        info.state = "idle" if worker.overdue is None else "overdue"

@@ -1,0 +1,1 @@
+"""The zenoh transport: worker processes, the coordinator's worker pool, the local launcher."""

@@ -1,0 +1,227 @@
+"""The worker pool against real worker processes over real zenoh sessions, refining for real."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import msgpack
+import pytest
+
+from common.refinement import Budget
+from common.transport import LEASE_MS, Keys, free_tcp_endpoint
+from coordinator.local_workers import LocalWorkers
+from coordinator.worker_pool import JobLost, WorkerJoined, WorkerLeft
+from tests.transport.conftest import example_job
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _until_hellos(cluster, count: int, timeout: float = 10.0) -> list:
+    """The pool's workers once ``count`` of them have answered the info query."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        infos = cluster.pool.workers()
+        if sum(i.refiners is not None for i in infos) >= count:
+            return infos
+        cluster.events.pump(0.05)
+    pytest.fail(f"no hello from {count} workers within {timeout} s: {cluster.pool.workers()}")
+
+
+def test_both_workers_join_and_say_who_they_are(cluster):
+    assert cluster.join_s < 10.0
+    infos = _until_hellos(cluster, 2)
+    assert sorted(i.pid for i in infos) == sorted(cluster.workers.pids)
+    for info in infos:
+        assert info.state == "idle" and info.protocol == 1
+        assert "pick_place" in info.refiners
+        json.dumps(info.to_plain())  # what GET /v1/workers will serve
+    assert sorted(cluster.pool.idle_workers()) == sorted(cluster.worker_ids)
+
+
+def test_example_job_is_refined_by_a_worker(cluster):
+    job = example_job("refine-me", attempt=3)
+    worker_id = cluster.pool.submit(job)
+    assert worker_id in cluster.worker_ids
+    busy = next(i for i in cluster.pool.workers() if i.worker_id == worker_id)
+    assert (busy.state, busy.job_id, busy.job_attempt) == ("busy", "refine-me", 3)
+    done = cluster.events.done("refine-me")["refine-me"]
+    assert (done.worker_id, done.stale) == (worker_id, False)
+    assert done.result.status == "refined" and done.result.attempt == 3
+    assert len(done.result.concretizations) == len(job.steps)
+    assert worker_id in cluster.pool.idle_workers()
+
+
+def test_a_job_for_an_unknown_domain_gets_a_worker_error_and_the_worker_serves_on(cluster):
+    worker_id = cluster.worker_ids[0]
+    bad = example_job("nope-job", domain="nope", problem_key="nope-problem")
+    assert cluster.pool.submit(bad, worker_id=worker_id) == worker_id
+    done = cluster.events.done("nope-job")["nope-job"]
+    failure = done.result.failure
+    assert done.result.status == "failed" and not done.stale
+    assert failure.depth is None and failure.facts == ()
+    assert failure.reason.startswith("worker error:") and "nope" in failure.reason
+    assert cluster.workers.alive() == [True, True]
+    assert cluster.pool.submit(example_job("after-nope"), worker_id=worker_id) == worker_id
+    assert cluster.events.done("after-nope")["after-nope"].result.status == "refined"
+
+
+def test_undecodable_job_payloads_do_not_stop_a_worker(cluster):
+    worker_id = cluster.worker_ids[1]
+    jobs_key = Keys().job(worker_id)
+    cluster.session.put(jobs_key, b"\xc1 not msgpack")  # no job id: dropped
+    wrong = example_job("old-protocol").to_plain() | {"v": 99}
+    cluster.session.put(jobs_key, msgpack.packb(wrong))  # a job id: answered
+    answer = cluster.events.done("old-protocol")["old-protocol"]
+    assert answer.stale  # the pool never sent it
+    assert answer.result.status == "failed"
+    assert answer.result.failure.reason.startswith("worker error: unreadable job")
+    assert cluster.pool.submit(example_job("after-garbage"), worker_id=worker_id) == worker_id
+    done = cluster.events.done("after-garbage")["after-garbage"]
+    assert done.result.status == "refined" and not done.stale
+
+
+def test_submit_returns_none_when_every_worker_is_busy(cluster):
+    first = cluster.pool.submit(example_job("busy-1"))
+    second = cluster.pool.submit(example_job("busy-2"))
+    assert {first, second} == set(cluster.worker_ids)
+    assert cluster.pool.idle_workers() == []
+    assert cluster.pool.submit(example_job("busy-3")) is None
+    with pytest.raises(ValueError, match="in flight"):
+        cluster.pool.submit(example_job("busy-1"))
+    assert set(cluster.events.done("busy-1", "busy-2")) == {"busy-1", "busy-2"}
+    assert sorted(cluster.pool.idle_workers()) == sorted(cluster.worker_ids)
+
+
+def test_results_that_do_not_decode_are_dropped(cluster, caplog):
+    results_key = Keys().result(cluster.worker_ids[0])
+    wrong = {"v": 99, "kind": "refinement-result", "job_id": "x", "attempt": 0}
+    with caplog.at_level(logging.WARNING, logger="coordinator.worker_pool"):
+        cluster.session.put(results_key, msgpack.packb(wrong))
+        cluster.session.put(results_key, b"\xc1")
+        cluster.session.put(results_key, msgpack.packb({"v": 1, "kind": "refinement-result"}))
+        assert cluster.pool.events(0.5) == []
+    dropped = [r.getMessage() for r in caplog.records if "dropped a result" in r.getMessage()]
+    assert len(dropped) == 3 and "version 99" in dropped[0]
+    assert cluster.pool.submit(example_job("after-bad-results")) is not None
+    cluster.events.done("after-bad-results")
+
+
+def test_a_job_without_an_answer_in_time_is_lost_and_its_late_answer_is_stale(cluster):
+    worker_id = cluster.worker_ids[0]
+    pool = cluster.pool
+    grace, pool.grace = pool.grace, 0.0
+    try:
+        # A new problem key makes the worker build a world (~0.3 s), far beyond 1 ms.
+        job = example_job("overrun", problem_key="overrun", budget=Budget(max_time=0.001))
+        assert pool.submit(job, worker_id=worker_id) == worker_id
+        lost = cluster.events.wait_for(lambda e: isinstance(e, JobLost) and e.job == job)
+        assert lost.worker_id == worker_id and "no answer within" in lost.reason
+        overdue = next(i for i in pool.workers() if i.worker_id == worker_id)
+        assert overdue.state == "overdue" and worker_id not in pool.idle_workers()
+        assert pool.submit(example_job("not-now"), worker_id=worker_id) is None
+        late = cluster.events.done("overrun")["overrun"]
+        assert late.stale and late.worker_id == worker_id
+        assert worker_id in pool.idle_workers()
+    finally:
+        pool.grace = grace
+
+
+def test_killing_a_busy_worker_loses_its_job_and_the_worker(cluster, tmp_path):
+    pool, events = cluster.pool, cluster.events
+    with LocalWorkers(cluster.endpoint, 1, log_dir=tmp_path) as extra:
+        joined = events.wait_for(lambda e: isinstance(e, WorkerJoined), 20.0)
+        worker_id = joined.worker_id
+        assert extra.index_of(worker_id) == 0
+        job = example_job("doomed", problem_key="doomed")
+        assert pool.submit(job, worker_id=worker_id) == worker_id
+        killed = time.monotonic()
+        extra.kill(0)
+        lost = events.wait_for(lambda e: e == JobLost(worker_id, job, "its worker left"), 5.0)
+        assert time.monotonic() - killed < 2.0
+        left = events.wait_for(lambda e: e == WorkerLeft(worker_id), 1.0)
+        assert events.history.index(lost) < events.history.index(left)
+        assert extra.alive() == [False]
+    assert worker_id not in [i.worker_id for i in pool.workers()]
+
+
+def test_an_in_process_worker_stops_when_its_stop_event_is_set(cluster):
+    from workers.service import run_worker
+
+    stop = threading.Event()
+    codes: list[int] = []
+    thread = threading.Thread(
+        target=lambda: codes.append(run_worker([cluster.endpoint], worker_id="in-process",
+                                               stop=stop)),
+        daemon=True,
+    )
+    thread.start()
+    try:
+        cluster.events.wait_for(lambda e: e == WorkerJoined("in-process"), 20.0)
+        assert cluster.pool.submit(example_job("in-process-job"), worker_id="in-process")
+        done = cluster.events.done("in-process-job")["in-process-job"]
+        assert done.result.status == "refined"
+    finally:
+        stop.set()
+        thread.join(5.0)
+    assert codes == [0]
+    cluster.events.wait_for(lambda e: e == WorkerLeft("in-process"), 5.0)
+
+
+@pytest.mark.slow
+def test_a_hung_worker_is_dropped_after_the_lease_and_rejoins_when_it_resumes(cluster, tmp_path):
+    pool, events = cluster.pool, cluster.events
+    with LocalWorkers(cluster.endpoint, 1, log_dir=tmp_path) as extra:
+        worker_id = events.wait_for(lambda e: isinstance(e, WorkerJoined), 20.0).worker_id
+        job = example_job("hung", problem_key="hung")
+        assert pool.submit(job, worker_id=worker_id) == worker_id
+        os.kill(extra.pids[0], signal.SIGSTOP)
+        stopped = time.monotonic()
+        try:
+            events.wait_for(lambda e: e == WorkerLeft(worker_id), 10.0)
+            waited = time.monotonic() - stopped
+        finally:
+            os.kill(extra.pids[0], signal.SIGCONT)
+        assert LEASE_MS / 1000 - 0.5 < waited < LEASE_MS / 1000 + 1.5
+        events.wait_for(lambda e: e == JobLost(worker_id, job, "its worker left"), 0.0)
+        events.wait_for(lambda e: e == WorkerJoined(worker_id), 10.0)
+    events.wait_for(lambda e: e == WorkerLeft(worker_id), 5.0)
+
+
+LAUNCH_AND_WAIT = """
+import sys, time
+from coordinator.local_workers import LocalWorkers
+workers = LocalWorkers(sys.argv[1], 1)  # no coordinator listens: the worker keeps retrying
+print(workers.pids[0], flush=True)
+time.sleep(60)
+"""
+
+
+def test_local_workers_exit_when_their_launcher_dies():
+    launcher = subprocess.Popen([sys.executable, "-c", LAUNCH_AND_WAIT, free_tcp_endpoint()],
+                                stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        worker_pid = int(launcher.stdout.readline())
+    finally:
+        launcher.kill()
+        launcher.wait()
+    end = time.monotonic() + 5.0
+    while _running(worker_pid) and time.monotonic() < end:
+        time.sleep(0.05)
+    assert not _running(worker_pid)
+
+
+def _running(pid: int) -> bool:
+    """Whether ``pid`` is a live process (a zombie awaiting its reaper counts as gone)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+    return state != "Z"

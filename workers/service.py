@@ -1,0 +1,365 @@
+"""The worker process: receive refinement jobs over zenoh, refine them, answer with the results.
+
+``python -m workers.service --connect tcp/HOST:PORT`` (or ``stamp worker --connect ...``) joins a
+coordinator. The worker:
+
+1. imports its refiner libraries (PyBullet, OMPL) before joining, so that a worker the
+   coordinator sees is ready to work;
+2. opens a zenoh session connecting to the given endpoints (:func:`common.transport.session_config`;
+   it keeps retrying if the coordinator is not up yet);
+3. declares a subscriber on its job key, a queryable on its info key, then its liveliness token
+   (see :mod:`common.transport` for the keys);
+4. loops: takes the next job, runs :func:`workers.refine_path.refine_path` with its
+   :class:`~workers.world_cache.WorldCache`, puts the result on its result key.
+
+Threads. OMPL's ``solve()`` and PyBullet hold the GIL, so no Python code runs in zenoh's
+threads here: jobs and info queries arrive in zenoh FIFO channels, and two small reader threads
+(blocked in the channels' ``recv`` without the GIL) hand jobs to the main thread through a queue
+and answer info queries. Refinement runs in the calling thread.
+
+Failures never end the worker: a job payload that does not decode, or a job that cannot be run
+(:class:`~workers.refine_path.JobError`, an unknown refiner library, any exception from a
+refiner) is answered with a ``failed`` result whose failure has depth ``None``, no facts and a
+reason starting ``worker error:`` (the traceback is logged at WARNING); a payload without a
+readable job id is logged and dropped. After an unexpected refiner exception the cached worlds are
+released, so the next job starts from a freshly built world.
+
+Stopping: SIGTERM or SIGINT (when :func:`run_worker` runs in the main thread), the ``stop`` event,
+or the ``parent_pid`` process going away. The job in progress is abandoned (the coordinator sees
+the liveliness token go and reports it lost), the session is closed, the exit code is 0.
+
+Output: nothing on stdout; logging goes to stderr. PyBullet's "pybullet build time" line is kept
+off stderr while it is imported, and nanobind's exit-time leak report is silenced
+(:func:`workers.ompl_support.silence_exit_leak_report`); OMPL logs errors only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import logging
+import os
+import queue
+import signal
+import socket
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Iterator, Sequence
+
+import msgpack
+import zenoh
+
+from common.refinement import (
+    PROTOCOL_VERSION,
+    RefinementFailure,
+    RefinementJob,
+    RefinementResult,
+    WireFormatError,
+)
+from common.transport import (
+    DEFAULT_NAMESPACE,
+    Keys,
+    WorkerHello,
+    check_worker_id,
+    new_worker_id,
+    session_config,
+)
+from workers.refine_path import JobError, refine_path
+from workers.world_cache import UnknownDomainError, WorldCache, known_refiners
+
+log = logging.getLogger("workers.service")  # also when run as __main__
+
+POLL_S = 0.25
+"""How often the idle main loop looks at the stop event and the parent process."""
+EXIT_OK, EXIT_ERROR, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class _Abandon(BaseException):
+    """Raised by the signal handler to abandon the job in progress (a ``BaseException``, so that
+    refiners catching ``Exception`` do not swallow it)."""
+
+
+def error_result(job_id: str, attempt: int, reason: str, time_s: float = 0.0) -> RefinementResult:
+    """The answer to a job the worker could not run: ``failed``, depth ``None``, no facts."""
+    return RefinementResult(
+        job_id=job_id,
+        attempt=attempt,
+        status="failed",
+        concretizations=(),
+        failure=RefinementFailure(None, (), f"worker error: {reason}"),
+        time_s=time_s,
+    )
+
+
+def _job_identity(payload: bytes) -> tuple[str, int] | None:
+    """``(job_id, attempt)`` read from a payload that is not a valid job, if it has them."""
+    try:
+        data = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+    except Exception:  # noqa: BLE001 - a payload that does not unpack has no identity
+        return None
+    if not (isinstance(data, dict) and isinstance(data.get("job_id"), str)):
+        return None
+    attempt = data.get("attempt", 0)
+    return data["job_id"], attempt if isinstance(attempt, int) else 0
+
+
+def handle_job(payload: bytes, world_cache: WorldCache) -> RefinementResult | None:
+    """The result to answer a job payload with, or ``None`` when there is no one to answer
+    (the payload has no job id). Never raises an ``Exception`` (see the module docstring)."""
+    started = time.perf_counter()
+    try:
+        job = RefinementJob.from_msgpack(payload)
+    except WireFormatError as exc:
+        identity = _job_identity(payload)
+        if identity is None:
+            log.warning("dropped a job payload that is not a refinement job: %s", exc)
+            return None
+        log.warning("job %s (attempt %d): unreadable: %s", *identity, exc)
+        return error_result(*identity, f"unreadable job: {exc}")
+    try:
+        return refine_path(job, world_cache)
+    except Exception as exc:  # noqa: BLE001 - a job must never take the worker down
+        expected = isinstance(exc, JobError | UnknownDomainError)
+        log.warning("job %s (attempt %d) could not be run: %s\n%s", job.job_id, job.attempt, exc,
+                    traceback.format_exc().rstrip())
+        if not expected:
+            log.warning("releasing the cached worlds after an unexpected refiner error")
+            try:
+                world_cache.close()
+            except Exception:  # noqa: BLE001 - a world that does not let go is dropped anyway
+                log.warning("releasing the cached worlds failed", exc_info=True)
+        return error_result(job.job_id, job.attempt, f"{type(exc).__name__}: {exc}",
+                            time.perf_counter() - started)
+
+
+@contextlib.contextmanager
+def _quiet_stderr() -> Iterator[None]:
+    """Point file descriptor 2 at /dev/null for the duration (C-level prints included)."""
+    sys.stderr.flush()
+    try:
+        saved = os.dup(2)
+    except OSError:
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 2)
+    os.close(devnull)
+    try:
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
+def warm_up() -> tuple[str, ...]:
+    """Import the simulator and every known refiner library now, so that the first job does not
+    pay for it; return the names of the libraries that imported. A library that fails to import
+    is logged and left out (a job naming it gets a worker error)."""
+    import importlib
+
+    with _quiet_stderr():  # "pybullet build time: ..." is printed from C at import
+        try:
+            import pybullet  # noqa: F401
+        except ImportError as exc:
+            log.warning("PyBullet is not installed (pip install 'stamp[worker]'): %s", exc)
+            return ()
+    from workers import ompl_support
+
+    ompl_support.set_ompl_log_level("error")
+    loaded = []
+    for name, target in sorted(known_refiners().items()):
+        try:
+            importlib.import_module(target.partition(":")[0])
+        except Exception as exc:  # noqa: BLE001 - one broken plugin must not stop the worker
+            log.warning("refiner library %s (%s) does not import: %s", name, target, exc)
+        else:
+            loaded.append(name)
+    return tuple(loaded)
+
+
+def _read_jobs(jobs: zenoh.Subscriber, inbox: queue.Queue[bytes | None]) -> None:
+    """Reader thread: job payloads from the zenoh channel into ``inbox``, until undeclared."""
+    try:
+        for sample in jobs:
+            inbox.put(sample.payload.to_bytes())
+    except Exception as exc:  # noqa: BLE001 - the channel closed with the session
+        log.debug("job reader ends: %s", exc)
+    inbox.put(None)
+
+
+def _answer_info(queries: zenoh.Queryable, key: str, hello: bytes) -> None:
+    """Reader thread: answer every info query with ``hello``, until undeclared."""
+    try:
+        for query in queries:
+            with query:
+                query.reply(key, hello)
+    except Exception as exc:  # noqa: BLE001 - the channel closed with the session
+        log.debug("info responder ends: %s", exc)
+
+
+def worker_config(connect: Sequence[str]) -> zenoh.Config:
+    """The worker's zenoh configuration; ``ValueError`` naming the endpoint zenoh refuses."""
+    if not connect:
+        raise ValueError("a worker needs at least one endpoint to connect to")
+    for endpoint in connect:
+        try:
+            session_config(connect=[endpoint])
+        except zenoh.ZError:
+            raise ValueError(
+                f"invalid endpoint {endpoint!r} (expected PROTOCOL/ADDRESS, e.g. tcp/10.0.0.5:7447)"
+            ) from None
+    return session_config(connect=connect)
+
+
+def _parent_gone(parent_pid: int | None) -> bool:
+    return parent_pid is not None and os.getppid() != parent_pid
+
+
+def run_worker(
+    connect: Sequence[str],
+    *,
+    namespace: str = DEFAULT_NAMESPACE,
+    worker_id: str | None = None,
+    stop: threading.Event | None = None,
+    parent_pid: int | None = None,
+) -> int:
+    """Serve jobs until stopped (see the module docstring); return the exit code (0 stopped).
+
+    ``connect``: zenoh endpoints of the coordinator or a router (``tcp/HOST:PORT``);
+    ``worker_id``: default :func:`common.transport.new_worker_id`; ``stop``: set it to stop;
+    ``parent_pid``: also stop when this process is no longer our parent (local launchers pass
+    their pid, so that workers never outlive them). SIGTERM/SIGINT handlers are installed only
+    when called from the main thread (and restored on return). ``ValueError`` for a bad
+    endpoint, namespace or worker id; exit code 1 when zenoh fails at run time.
+    """
+    config = worker_config(connect)
+    keys = Keys(namespace)
+    worker_id = check_worker_id(worker_id) if worker_id is not None else new_worker_id()
+    stop = stop if stop is not None else threading.Event()
+    busy = threading.Event()  # set while a job runs in this thread
+
+    def on_signal(signum: int, _frame: object) -> None:
+        log.info("worker %s: %s received, stopping", worker_id, signal.Signals(signum).name)
+        stop.set()
+        if busy.is_set():
+            raise _Abandon
+
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for signum in (signal.SIGTERM, signal.SIGINT):
+            previous[signum] = signal.signal(signum, on_signal)
+    try:
+        started_at = time.time()
+        refiners = warm_up()
+        if stop.is_set():
+            return EXIT_OK
+        hello = WorkerHello(worker_id, socket.gethostname(), os.getpid(), refiners,
+                            PROTOCOL_VERSION, started_at).to_msgpack()
+        with WorldCache() as cache, zenoh.open(config) as session:
+            _serve(session, keys, worker_id, hello, cache, stop, busy, parent_pid)
+    except zenoh.ZError as exc:
+        log.error("worker %s: zenoh: %s", worker_id, exc)
+        return EXIT_ERROR
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+    log.info("worker %s: stopped", worker_id)
+    return EXIT_OK
+
+
+def _serve(session: zenoh.Session, keys: Keys, worker_id: str, hello: bytes, cache: WorldCache,
+           stop: threading.Event, busy: threading.Event, parent_pid: int | None) -> None:
+    """The worker's declarations and main loop, on an open session."""
+    inbox: queue.Queue[bytes | None] = queue.Queue()
+    jobs = session.declare_subscriber(keys.job(worker_id), zenoh.handlers.FifoChannel(64))
+    info = session.declare_queryable(keys.info(worker_id), zenoh.handlers.FifoChannel(16))
+    readers = [
+        threading.Thread(target=_read_jobs, args=(jobs, inbox), name="jobs", daemon=True),
+        threading.Thread(target=_answer_info, args=(info, keys.info(worker_id), hello),
+                         name="info", daemon=True),
+    ]
+    for reader in readers:
+        reader.start()
+    token = session.liveliness().declare_token(keys.worker(worker_id))
+    log.info("worker %s: serving %s", worker_id, keys.job(worker_id))
+    result_key = keys.result(worker_id)
+    try:
+        while not stop.is_set():
+            if _parent_gone(parent_pid):
+                log.info("worker %s: parent process %d is gone, stopping", worker_id, parent_pid)
+                break
+            try:
+                payload = inbox.get(timeout=POLL_S)
+            except queue.Empty:
+                continue
+            if payload is None:  # the channel closed under us
+                break
+            busy.set()
+            try:
+                result = handle_job(payload, cache)
+            finally:
+                busy.clear()
+            if result is not None:
+                session.put(result_key, result.to_msgpack(),
+                            congestion_control=zenoh.CongestionControl.BLOCK)
+    except _Abandon:
+        log.info("worker %s: abandoned the job in progress", worker_id)
+    finally:
+        token.undeclare()
+        jobs.undeclare()
+        info.undeclare()
+        for reader in readers:
+            reader.join(timeout=2.0)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The worker's options (everything but ``-v``, which the caller's parser owns)."""
+    parser.add_argument("--connect", action="append", required=True, metavar="ENDPOINT",
+                        help="zenoh endpoint of the coordinator or a router, e.g. "
+                             "tcp/10.0.0.5:7447 (repeat to give several)")
+    parser.add_argument("--namespace", default=DEFAULT_NAMESPACE,
+                        help=f"key-expression prefix shared with the coordinator "
+                             f"(default {DEFAULT_NAMESPACE})")
+    parser.add_argument("--worker-id", default=None,
+                        help="this worker's id (default HOST-PID-RANDOM)")
+    parser.add_argument("--parent-pid", type=int, default=None, metavar="PID",
+                        help="exit when process PID is no longer this worker's parent "
+                             "(used by local launchers)")
+
+
+def run_from_args(args: argparse.Namespace) -> int:
+    """Run a worker from options added by :func:`add_arguments`; logging is the caller's."""
+    from workers.ompl_support import silence_exit_leak_report
+
+    silence_exit_leak_report()
+    try:
+        worker_config(args.connect)
+        Keys(args.namespace)
+        if args.worker_id is not None:
+            check_worker_id(args.worker_id)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    return run_worker(args.connect, namespace=args.namespace, worker_id=args.worker_id,
+                      parent_pid=args.parent_pid)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m workers.service",
+        description="A stateless refinement worker joining a stamp coordinator over zenoh.",
+    )
+    add_arguments(parser)
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="log to stderr: -v jobs and lifecycle, -vv debug")
+    args = parser.parse_args(argv)
+    level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
+    logging.basicConfig(level=level, stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    return run_from_args(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
