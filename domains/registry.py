@@ -224,12 +224,15 @@ def installed_domains() -> dict[str, Domain]:
 
 
 def get_domain(name: str) -> Domain:
-    """The installed domain ``name``; :class:`DomainError` naming the installed ones if none."""
-    domains = installed_domains()
-    if name not in domains:
-        known = ", ".join(domains) or "none installed"
-        raise DomainError(f"unknown domain {name!r} (domains: {known})")
-    return domains[name]
+    """The installed domain ``name``; :class:`DomainError` naming the installed ones if none.
+    Only that entry point is loaded, so a broken third-party domain breaks only itself."""
+    for ep in entry_points(group=DOMAINS_GROUP, name=name):
+        domain = ep.load()
+        if not isinstance(domain, Domain) or domain.name != name:
+            raise DomainError(f"entry point {name!r} ({ep.value}) is not the stamp Domain {name!r}")
+        return domain
+    known = ", ".join(sorted(ep.name for ep in entry_points(group=DOMAINS_GROUP)))
+    raise DomainError(f"unknown domain {name!r} (domains: {known or 'none installed'})")
 
 
 def parse_overrides(pairs: Sequence[str]) -> dict[str, str]:

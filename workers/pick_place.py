@@ -35,7 +35,7 @@ import itertools
 import logging
 import math
 import random
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -45,7 +45,13 @@ import pybullet as p
 from common import pick_place as spec
 from common.concrete_state import ConcreteState, HeldObject, Pose
 from common.pick_place import PickPlaceParams, Region
-from common.refinement import ActionConcretization, ActionRef, OutcomeState, Segment
+from common.refinement import (
+    ActionConcretization,
+    ActionRef,
+    GroundOutcome,
+    OutcomeState,
+    Segment,
+)
 from common.scene import Cylinder
 from workers.collision import PENETRATION_MARGIN, CollisionChecker
 from workers.concretize import Failure
@@ -335,7 +341,7 @@ Attempt = tuple[tuple[Segment, ...], tuple[tuple[str, Any], ...], dict[str, Conc
 """A successful candidate before packaging: segments, values, successor by outcome name."""
 
 
-def _concretization(action, expected, found) -> ActionConcretization:  # noqa: ANN001
+def _concretization(action, expected, found) -> ActionConcretization:
     """The concretization of ``action`` from a successful try: its segments and values, and the
     successor state of every abstract outcome the action has."""
     segments, values, successors = found
@@ -391,8 +397,22 @@ def _try_pick(setting: _Setting, state: ConcreteState, action: ActionRef, role: 
     return segments, values, _pick_successors(setting, state, q_lift, held)
 
 
+GraspSampler = Callable[[ActionRef, Pose, Cylinder, tuple[float, float], random.Random],
+                        Iterator[GraspSample]]
+"""``grasps(action, can_pose, cylinder, robot_xy, rng)``: the grasps a pick tries, in order (a
+domain may restrict them by the action's symbols, e.g. a trajectory standing for a sector)."""
+OutcomesOf = Callable[[ActionRef], tuple[GroundOutcome, ...]]
+
+
+def default_grasps(action: ActionRef, can: Pose, cylinder: Cylinder,
+                   robot_xy: tuple[float, float], rng: random.Random) -> Iterator[GraspSample]:
+    """:func:`grasp_samples`, whatever the action."""
+    return grasp_samples(can, cylinder, robot_xy, rng)
+
+
 def _generate_pick(setting: _Setting, state: ConcreteState, action: ActionRef,
-                   ctx: RefineContext) -> Iterator[ActionConcretization | Failure]:
+                   ctx: RefineContext, grasps: GraspSampler,
+                   expected: tuple[GroundOutcome, ...]) -> Iterator[ActionConcretization | Failure]:
     role = spec.PICK.bind(action)
     can = role["can"]
     if state.held is not None:
@@ -406,8 +426,7 @@ def _generate_pick(setting: _Setting, state: ConcreteState, action: ActionRef,
     cylinder = _cylinder(setting, can)
     rng = random.Random(ctx.seed)
     base_xy = _robot_xy(setting, state)
-    expected = spec.outcomes(action, setting.params)
-    for grasp in grasp_samples(can_pose, cylinder, base_xy, rng):
+    for grasp in grasps(action, can_pose, cylinder, base_xy, rng):
         if ctx.expired():
             return
         found = _try_pick(setting, state, action, role, grasp, rng, ctx)
@@ -487,7 +506,8 @@ def _try_place(setting: _Setting, state: ConcreteState, action: ActionRef, role:
 
 
 def _generate_place(setting: _Setting, state: ConcreteState, action: ActionRef,
-                    ctx: RefineContext) -> Iterator[ActionConcretization | Failure]:
+                    ctx: RefineContext,
+                    expected: tuple[GroundOutcome, ...]) -> Iterator[ActionConcretization | Failure]:
     role = spec.PLACE.bind(action)
     can = role["can"]
     if state.held is None or state.held.name != can:
@@ -496,7 +516,6 @@ def _generate_place(setting: _Setting, state: ConcreteState, action: ActionRef,
     region = setting.params.region_for_pose(role["pose"])
     cylinder = _cylinder(setting, can)
     rng = random.Random(ctx.seed)
-    expected = spec.outcomes(action, setting.params)
     samples = placement_samples(region, cylinder, setting.params.place_clearance, rng)
     while not ctx.expired():
         occupied: dict[str, int] = {}
@@ -524,25 +543,28 @@ def _generate_place(setting: _Setting, state: ConcreteState, action: ActionRef,
 # -- the library ----------------------------------------------------------------------------------
 
 
-def make_refiners(world: World, params: Mapping[str, Any]) -> dict[str, ActionRefiner]:
-    """The pick and place refiners for ``world``, with :class:`PickPlaceParams` ``params``."""
+def make_refiners(world: World, params: Mapping[str, Any], *, outcomes: OutcomesOf | None = None,
+                  grasps: GraspSampler = default_grasps) -> dict[str, ActionRefiner]:
+    """The pick and place refiners for ``world``, with :class:`PickPlaceParams` ``params``.
+
+    A domain built on them may name its own abstract ``outcomes`` of a ground action (same names
+    and probabilities as :func:`common.pick_place.outcomes`, its own PPDDL's effects) and its own
+    pick ``grasps``.
+    """
     pp = PickPlaceParams.from_plain(params)
+    named: OutcomesOf = outcomes or (lambda a: spec.outcomes(a, pp))
     robot = world.robot.spec
     resolution = default_resolution(robot.base_dims, len(robot.active_joints))
     fine = tuple(r * FINE_RESOLUTION / max(resolution) for r in resolution)
     setting = _Setting(world, pp, resolution, fine)
 
     def pick(state, action, ctx):
-        return _generate_pick(setting, state, action, ctx)
+        return _generate_pick(setting, state, action, ctx, grasps, named(action))
 
     def place(state, action, ctx):
-        return _generate_place(setting, state, action, ctx)
+        return _generate_place(setting, state, action, ctx, named(action))
 
     return {
-        "pick": ActionRefiner(
-            "pick", spec.PICK.domain_size, lambda a: spec.outcomes(a, pp), pick
-        ),
-        "place": ActionRefiner(
-            "place", spec.PLACE.domain_size, lambda a: spec.outcomes(a, pp), place
-        ),
+        "pick": ActionRefiner("pick", spec.PICK.domain_size, named, pick),
+        "place": ActionRefiner("place", spec.PLACE.domain_size, named, place),
     }

@@ -1,0 +1,181 @@
+"""Random table layouts of the cluttered-table domain, as plain data (no PyBullet).
+
+A layout (:func:`generate_layout`) is fixed by ``(n_cans, delicate_fraction, seed)``: the same
+inputs give the same layout in any process (one ``random.Random(seed)`` drives every draw).
+
+Where things are (metres, world frame; the Panda's base at the origin facing +x, the table top at
+z = 0, see :func:`common.pick_place.pick_place_scene`):
+
+- the **target** can stands in the robot's comfortable reach (centre 0.50-0.60 m from the base,
+  heading within 25 degrees of straight ahead, ``|y| <= 0.18``);
+- it is **boxed in** by :data:`NEIGHBOURS` neighbours, spaced 120 degrees around it (jittered by
+  up to :data:`NEIGHBOUR_JITTER`), each a gap of :data:`CLUSTER_GAP` from it. Measured with the
+  real refiners: the open Panda fingers (8 cm apart, each about 1.5 cm thick) then hit one or two
+  neighbours whatever the heading of a top grasp, and side grasps hit them too, so the target's
+  pick is obstructed; every heading is blocked by only one or two of the three, so moving one
+  or two of them frees a grasp;
+- the **clutter** (the other cans) stands anywhere in :data:`CLUTTER_LOW` .. :data:`CLUTTER_HIGH`
+  outside the bin's keep-out box, at least :data:`CLUTTER_GAP` apart, and keeps clear of the
+  cluster (:data:`TARGET_CLEARANCE`, :data:`NEIGHBOUR_CLEARANCE`), so that the neighbours can be
+  grasped from outside and the target's obstructions are the neighbours, not the clutter;
+- the **side** area (:data:`SIDE_LOW` .. :data:`SIDE_HIGH`, on the table's left, empty at the
+  start) is where moved cans go; the **bin** (``common.pick_place.BIN_CENTER``) takes crushed ones.
+
+Delicate cans: ``round(delicate_fraction * (n_cans - 1))`` of the non-target cans (never the
+target). Two of the target's neighbours are among them whenever there are at least two (one when
+there is one; all three when the clutter cannot take the rest), the others are drawn from the
+clutter. Freeing a grasp of the target means moving one or two neighbours, so with two delicate
+ones there is a choice between clearing a heading blocked by delicate cans and one blocked by
+the sturdy one (see the package docstring).
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass
+
+from common.pick_place import BIN_CENTER, BIN_INNER_HALF, BIN_WALL, CAN_RADIUS
+
+TARGET = "target"
+"""Name of the can to pick (the goal is to hold it)."""
+NEIGHBOURS = 3
+"""Cans boxing the target in."""
+CLUSTER_GAP = (0.003, 0.010)
+"""Range of the gap (m) between the target's surface and a neighbour's."""
+NEIGHBOUR_JITTER = math.radians(8.0)
+"""Largest change of a neighbour's direction from the even 120-degree spacing."""
+TARGET_DISTANCE = (0.50, 0.60)
+"""Range of the target's distance from the robot's base (m)."""
+TARGET_HEADING = math.radians(25.0)
+"""Largest heading of the target from straight ahead."""
+TARGET_MAX_Y = 0.18
+"""Largest ``|y|`` of the target (keeps the cluster away from the bin and the side area)."""
+CLUTTER_LOW = (0.33, -0.52)
+CLUTTER_HIGH = (0.85, 0.28)
+"""Bounds of the clutter cans' centres (x, y)."""
+CLUTTER_GAP = 0.015
+"""Smallest gap (m) between two cans' surfaces, apart from the cluster's own gaps."""
+TARGET_CLEARANCE = 0.16
+"""Smallest distance (m) from the target's centre to a clutter can's centre."""
+NEIGHBOUR_CLEARANCE = 0.115
+"""Smallest distance (m) from a neighbour's centre to a clutter can's centre (room for the
+fingers of a grasp of the neighbour from outside)."""
+BIN_KEEPOUT = 0.04
+"""Clearance (m) between a can's surface and the bin's outer walls."""
+SIDE_LOW = (0.28, 0.34)
+SIDE_HIGH = (0.52, 0.54)
+"""The side area (x, y bounds of the surface), where moved cans are set down; empty at start."""
+MAX_DRAWS = 200_000
+"""Clutter positions drawn before a layout is given up (never reached up to 30 cans)."""
+
+
+class LayoutError(ValueError):
+    """No layout with the requested number of cans fits on the table."""
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where the cans stand and which are delicate.
+
+    ``cans``: ``(name, x, y)`` of every can, the target first, then ``can1`` .. ``canN-1``;
+    ``neighbours``: the cans boxing the target in; ``delicate``: the cans a grasp may crush
+    (sorted by name).
+    """
+
+    cans: tuple[tuple[str, float, float], ...]
+    neighbours: tuple[str, ...]
+    delicate: tuple[str, ...]
+    seed: int
+
+    @property
+    def target(self) -> str:
+        return TARGET
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Every can's name, the target first."""
+        return tuple(name for name, _, _ in self.cans)
+
+    def position(self, name: str) -> tuple[float, float]:
+        for can, x, y in self.cans:
+            if can == name:
+                return x, y
+        raise KeyError(name)
+
+
+def _in_bin_keepout(x: float, y: float) -> bool:
+    half = BIN_INNER_HALF + BIN_WALL[0] + CAN_RADIUS + BIN_KEEPOUT
+    return abs(x - BIN_CENTER[0]) < half and abs(y - BIN_CENTER[1]) < half
+
+
+def _target_and_neighbours(rng: random.Random) -> list[tuple[float, float]]:
+    while True:
+        distance = rng.uniform(*TARGET_DISTANCE)
+        heading = rng.uniform(-TARGET_HEADING, TARGET_HEADING)
+        tx, ty = distance * math.cos(heading), distance * math.sin(heading)
+        if abs(ty) <= TARGET_MAX_Y:
+            break
+    first = rng.uniform(-math.pi, math.pi)
+    spots = [(tx, ty)]
+    for k in range(NEIGHBOURS):
+        angle = first + k * 2 * math.pi / NEIGHBOURS + rng.uniform(-NEIGHBOUR_JITTER,
+                                                                   NEIGHBOUR_JITTER)
+        d = 2 * CAN_RADIUS + rng.uniform(*CLUSTER_GAP)
+        spots.append((tx + d * math.cos(angle), ty + d * math.sin(angle)))
+    return spots
+
+
+def _clutter(rng: random.Random, cluster: list[tuple[float, float]], count: int
+             ) -> list[tuple[float, float]]:
+    target, neighbours = cluster[0], cluster[1:]
+    spacing = 2 * CAN_RADIUS + CLUTTER_GAP
+    placed: list[tuple[float, float]] = []
+    for _ in range(MAX_DRAWS):
+        if len(placed) == count:
+            return placed
+        x = rng.uniform(CLUTTER_LOW[0], CLUTTER_HIGH[0])
+        y = rng.uniform(CLUTTER_LOW[1], CLUTTER_HIGH[1])
+        if _in_bin_keepout(x, y):
+            continue
+        if math.dist((x, y), target) < TARGET_CLEARANCE:
+            continue
+        if any(math.dist((x, y), n) < NEIGHBOUR_CLEARANCE for n in neighbours):
+            continue
+        if any(math.dist((x, y), q) < spacing for q in placed):
+            continue
+        placed.append((x, y))
+    if len(placed) == count:
+        return placed
+    raise LayoutError(f"only {len(placed) + len(cluster)} cans fit on the table, not "
+                      f"{count + len(cluster)}")
+
+
+def generate_layout(n_cans: int, delicate_fraction: float, seed: int) -> Layout:
+    """The layout for ``n_cans`` cans (target included) and ``seed`` (see the module docstring).
+
+    :class:`LayoutError` if ``n_cans`` is below ``NEIGHBOURS + 1`` or the cans do not fit.
+    """
+    if n_cans < NEIGHBOURS + 1:
+        raise LayoutError(f"a layout needs at least {NEIGHBOURS + 1} cans, not {n_cans}")
+    if not 0.0 <= delicate_fraction <= 1.0:
+        raise LayoutError(f"the delicate fraction must be in [0, 1], not {delicate_fraction}")
+    rng = random.Random(seed)
+    cluster = _target_and_neighbours(rng)
+    others = _clutter(rng, cluster, n_cans - len(cluster))
+    # Can numbers in random order, so that the neighbours are not always can1..can3.
+    numbers = list(range(1, n_cans))
+    rng.shuffle(numbers)
+    named = [(f"can{n}", x, y) for n, (x, y) in zip(numbers, cluster[1:] + others)]
+    neighbours = [name for name, _, _ in named[:NEIGHBOURS]]
+    clutter = [name for name, _, _ in named[NEIGHBOURS:]]
+    k = round(delicate_fraction * (n_cans - 1))
+    at_target = max(min(k, NEIGHBOURS - 1), k - len(clutter))
+    delicate = rng.sample(neighbours, at_target) + rng.sample(clutter, k - at_target)
+    cans = ((TARGET, *cluster[0]),) + tuple(sorted(named, key=lambda c: int(c[0][3:])))
+    return Layout(
+        cans=tuple((n, round(x, 4), round(y, 4)) for n, x, y in cans),
+        neighbours=tuple(sorted(neighbours, key=lambda n: int(n[3:]))),
+        delicate=tuple(sorted(delicate, key=lambda n: int(n[3:]))),
+        seed=seed,
+    )

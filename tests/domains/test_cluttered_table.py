@@ -1,0 +1,369 @@
+"""The cluttered-table domain: registry entry, layouts, abstract model, and real refinement.
+
+The geometric tests use real PyBullet worlds and OMPL motions (no mocks); the last one walks the
+coordinator's loop by hand on cluttered-15 seed 1: refine, add the failure facts, replan, until
+the policy's ``ok`` path is refined, then refine the path of the crushed branch as well.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import subprocess
+import sys
+import time
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from common.grounding import ground
+from common.outcome_match import match_outcomes
+from common.pick_place import BIN_CENTER, BIN_INNER_HALF, CAN_RADIUS
+from common.ppddl import load_texts
+from common.refinement import ActionRef, Budget, PathStep, RefinementJob
+from coordinator.ssp.lao import LAOStar
+from domains.cluttered_table import DOMAIN, layout, model
+from domains.registry import DomainError, get_domain, parse_overrides
+
+BUDGET = Budget(samples_per_action=8, max_time=20.0, motion_time=1.0)
+"""The coordinator's default job budget."""
+
+
+def _task(instance):
+    parsed = load_texts([(instance.domain_pddl, "domain"), (instance.problem_pddl, "problem")])
+    return ground(parsed, open_predicates=instance.open_predicates)
+
+
+def _ref(task, action: int) -> ActionRef:
+    ground_action = task.actions[action]
+    return ActionRef(ground_action.schema, ground_action.args)
+
+
+def _policy_states(task, solver, state: int) -> list[int]:
+    """Every non-goal state the policy from ``state`` reaches (all outcomes followed)."""
+    result = solver.solve(state)
+    seen, stack, out = {state}, [state], []
+    while stack:
+        s = stack.pop()
+        action = result.action_for(s)
+        if action is None:
+            continue
+        out.append(s)
+        for _, nxt in task.transition(action, s).successors:
+            if nxt not in seen:
+                seen.add(nxt)
+                stack.append(nxt)
+    return out
+
+
+# -- registry, parameters, named problems ---------------------------------------------------------
+
+
+def test_domain_is_found_through_the_registry():
+    domain = get_domain("cluttered_table")
+    assert domain.name == "cluttered_table"
+    names = [p.name for p in domain.problems]
+    assert names[0] == "cluttered-15"
+    assert {"cluttered-15", "cluttered-20", "cluttered-25", "cluttered-15-p0.9"} <= set(names)
+    assert [p.name for p in domain.parameters] == ["n_cans", "crush_probability",
+                                                  "delicate_fraction"]
+
+
+@pytest.mark.parametrize("problem, n, p", [("cluttered-15", 15, 0.5), ("cluttered-20", 20, 0.5),
+                                           ("cluttered-25-p0.1", 25, 0.1)])
+def test_named_problems_resolve_to_their_parameters(problem, n, p):
+    name, params = DOMAIN.resolve_params(problem)
+    assert name == problem and params["n_cans"] == n and params["crush_probability"] == p
+    instance = DOMAIN.build(problem, seed=3)
+    assert instance.name == problem and instance.domain == "cluttered_table"
+    assert len(instance.scene.movable_names) == n
+    assert instance.key == DOMAIN.build(problem, seed=3).key != DOMAIN.build(problem, seed=4).key
+    assert instance.refiners == "cluttered_table" and instance.open_predicates == ("obstructs",)
+    assert dict(instance.domain_sizes) == {"pick": 12, "place": 10}
+    assert instance.goal.atoms == ("(holding target)",)
+    assert instance.horizon is None
+
+
+def test_set_overrides_change_the_instance():
+    instance = DOMAIN.build("cluttered-15", parse_overrides(["n_cans=6",
+                                                             "crush_probability=0.25"]))
+    assert len(instance.scene.movable_names) == 6
+    assert "(probabilistic 0.25 (crushed ?c))" in instance.domain_pddl
+    assert instance.params["n_cans"] == 6
+
+
+@pytest.mark.parametrize("setting, parameter", [
+    ("n_cans=many", "n_cans"),
+    ("n_cans=3", "n_cans"),
+    ("n_cans=31", "n_cans"),
+    ("crush_probability=1", "crush_probability"),
+    ("crush_probability=0", "crush_probability"),
+    ("crush_probability=high", "crush_probability"),
+    ("delicate_fraction=1.5", "delicate_fraction"),
+    ("colour=red", "colour"),
+])
+def test_bad_set_values_name_the_parameter(setting, parameter):
+    with pytest.raises(DomainError, match=parameter):
+        DOMAIN.build("cluttered-15", parse_overrides([setting]))
+
+
+def test_abstract_side_imports_neither_simulator_nor_planner():
+    code = "import sys, domains.cluttered_table; print('\\n'.join(sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    loaded = {m.split(".")[0] for m in out.stdout.split()}
+    assert not loaded & {"pybullet", "ompl", "numpy", "workers"}
+
+
+# -- layouts --------------------------------------------------------------------------------------
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(4, 30), fraction=st.floats(0.0, 1.0), seed=st.integers(0, 10**6))
+def test_layouts_are_deterministic_and_cans_do_not_overlap(n, fraction, seed):
+    lay = layout.generate_layout(n, fraction, seed)
+    assert lay == layout.generate_layout(n, fraction, seed)
+    assert len(lay.cans) == n and lay.cans[0][0] == "target"
+    assert len(set(lay.names)) == n
+    for (_, x, y), (_, u, v) in itertools.combinations(lay.cans, 2):
+        assert math.dist((x, y), (u, v)) >= 2 * CAN_RADIUS + layout.CLUSTER_GAP[0] - 1e-3
+    for _, x, y in lay.cans:
+        assert 0.3 <= x <= 0.9 and -0.55 <= y <= 0.3  # on the table, off the side area
+        assert not (abs(x - BIN_CENTER[0]) <= BIN_INNER_HALF + CAN_RADIUS
+                    and abs(y - BIN_CENTER[1]) <= BIN_INNER_HALF + CAN_RADIUS)
+    assert "target" not in lay.delicate
+    assert len(lay.delicate) == round(fraction * (n - 1))
+    tx, ty = lay.position("target")
+    assert len(lay.neighbours) == layout.NEIGHBOURS
+    for name in lay.neighbours:
+        assert math.dist((tx, ty), lay.position(name)) <= 2 * CAN_RADIUS + 0.011
+
+
+def test_layouts_differ_by_seed():
+    assert layout.generate_layout(15, 0.3, 1) != layout.generate_layout(15, 0.3, 2)
+
+
+def test_two_neighbours_are_delicate_when_two_cans_are():
+    lay = layout.generate_layout(15, 0.3, 1)
+    assert len(set(lay.neighbours) & set(lay.delicate)) == 2
+
+
+# -- the abstract model ---------------------------------------------------------------------------
+
+
+def test_ppddl_parses_and_grounds_with_obstructs_open():
+    instance = DOMAIN.build("cluttered-15-p0.9", seed=1)
+    assert "(probabilistic 0.9 (crushed ?c))" in instance.domain_pddl
+    task = _task(instance)
+    fact = "(obstructs traj_pick_target_0 can1)"
+    state = task.with_facts(task.init, [fact])
+    assert fact in task.atoms_of(state)
+    assert task.is_goal(task.state_from_atoms(["(holding target)"]))
+    assert task.uses_costs
+
+
+def test_packaged_domain_file_is_valid_ppddl_on_its_own():
+    text = model.domain_pddl(0.5)
+    instance = DOMAIN.build("cluttered-15", seed=1)
+    assert text == instance.domain_pddl
+    assert len(_task(instance).actions) == 3 + 14 + 14 * 2  # target sectors, picks, places
+
+
+def test_solver_picks_the_target_straight_away_before_any_obstruction_is_known():
+    instance = DOMAIN.build("cluttered-15", seed=1)
+    task = _task(instance)
+    result = LAOStar(task).solve(task.init)
+    assert result.goal_probability == 1.0 and result.expected_cost == 1.0
+    assert task.actions[result.action_for(task.init)].args[0] == "target"
+
+
+def _walk(task, result, state, outcome_of):
+    """The actions along the policy from ``state``, following ``outcome_of(action_args)``."""
+    actions = []
+    while (a := result.action_for(state)) is not None:
+        action = task.actions[a]
+        actions.append(action)
+        successors = [s for _, s in task.transition(a, state).successors]
+        state = successors[0] if len(successors) == 1 else outcome_of(action, task, state,
+                                                                      successors)
+    return actions, state
+
+
+def _crushed(action, task, state, successors):
+    return next(s for s in successors if f"(crushed {action.args[0]})" in task.atoms_of(s))
+
+
+def _intact(action, task, state, successors):
+    return next(s for s in successors if f"(crushed {action.args[0]})" not in task.atoms_of(s))
+
+
+def test_with_obstructions_the_policy_clears_the_sector_with_the_sturdy_neighbour():
+    instance = DOMAIN.build("cluttered-15", seed=1)
+    lay = layout.generate_layout(15, 0.3, 1)
+    d1, d2 = [n for n in lay.neighbours if n in lay.delicate]
+    (sturdy,) = [n for n in lay.neighbours if n not in lay.delicate]
+    facts = [f"(obstructs traj_pick_target_0 {d1})", f"(obstructs traj_pick_target_0 {d2})",
+             f"(obstructs traj_pick_target_60 {sturdy})", f"(obstructs traj_pick_target_60 {d2})",
+             *(f"(obstructs traj_pick_target_120 {c})" for c in lay.neighbours)]
+    task = _task(instance)
+    result = LAOStar(task).solve(task.with_facts(task.init, facts))
+    p = instance.params["crush_probability"]
+    assert result.goal_probability == 1.0
+    # Sector 60: the sturdy can (pick, place aside: 2), d2 (2 + 2p in expectation), the target.
+    assert result.expected_cost == pytest.approx(2 + 2 + 2 * p + 1)
+    root = task.with_facts(task.init, facts)
+    for branch, expected_pose in ((_intact, "pose_side"), (_crushed, "pose_bin")):
+        actions, leaf = _walk(task, result, root, branch)
+        assert task.is_goal(leaf)
+        names = [(a.schema, a.args[:2]) for a in actions]
+        assert names[-1] == ("pick", ("target", "grasp_target_60"))
+        assert ("place", (sturdy, "pose_side")) in names
+        assert ("place", (d2, expected_pose)) in names
+        assert all(d1 not in a.args for a in actions)  # the doubly delicate sector is avoided
+        assert all(a.args[0] != "target" for a in actions[:-1])
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(4, 25), p=st.sampled_from([0.1, 0.5, 0.9, 0.37]),
+       fraction=st.floats(0.0, 1.0), seed=st.integers(0, 10**6), data=st.data())
+def test_named_outcomes_match_the_ppddl_in_every_state_the_policy_reaches(n, p, fraction, seed,
+                                                                          data):
+    instance = DOMAIN.build_instance(
+        {"n_cans": n, "crush_probability": p, "delicate_fraction": fraction}, seed)
+    task = _task(instance)
+    m = model.Model.from_plain(instance.refiner_params["model"])
+    neighbours = layout.generate_layout(n, fraction, seed).neighbours
+    # Failure facts as refinement reports them (each sector of the target obstructed by some of
+    # its neighbours), then a few more at random.
+    real = [f"(obstructs {t} {c})" for t, _, _ in m.sectors
+            for c in data.draw(st.sets(st.sampled_from(neighbours), min_size=1))]
+    pairs = [(t, c) for t in m.trajectories for c in m.cans if c != m.target]
+    extra = [f"(obstructs {t} {c})"
+             for t, c in data.draw(st.lists(st.sampled_from(pairs), max_size=5, unique=True))]
+    solver = LAOStar(task)
+    root = task.with_facts(task.init, real)
+    assert solver.solve(root).goal_probability == 1.0
+    for start in (task.init, root, task.with_facts(root, extra)):
+        for state in _policy_states(task, solver, start):
+            for action in task.applicable(state):
+                match_outcomes(task, state, action, instance.outcomes(_ref(task, action)))
+
+
+def test_outcomes_are_the_refiners_names_and_probabilities():
+    instance = DOMAIN.build("cluttered-15-p0.1", seed=1)
+    delicate = instance.refiner_params["delicate"][0]
+    pick = instance.outcomes(ActionRef("pick", (delicate, f"grasp_{delicate}",
+                                                f"traj_pick_{delicate}")))
+    assert [(o.name, o.probability) for o in pick] == [("ok", 0.9), ("crushed", 0.1)]
+    place = instance.outcomes(ActionRef("place", (delicate, "pose_bin", f"traj_bin_{delicate}")))
+    assert [o.name for o in place] == ["ok"]
+    assert f"(in-bin {delicate})" in place[0].effect.add
+    assert f"(obstructs traj_pick_target_0 {delicate})" in place[0].effect.delete
+
+
+# -- the geometric side ---------------------------------------------------------------------------
+
+
+def test_sector_grasps_close_the_fingers_along_a_heading_in_the_sector():
+    import random
+
+    import pybullet as p
+
+    from common.concrete_state import Pose
+    from common.scene import Cylinder
+    from domains.cluttered_table.refiners import sector_grasps
+
+    grasps = sector_grasps(Pose((0.5, 0.1, 0.06)), Cylinder(CAN_RADIUS, 0.12), (60.0, 120.0),
+                           random.Random(0))
+    for grasp in itertools.islice(grasps, 40):
+        m = p.getMatrixFromQuaternion(grasp.ee.orientation)
+        finger_axis = (m[1], m[4], m[7])  # the gripper's y axis, along which the fingers close
+        heading = math.degrees(math.atan2(finger_axis[1], finger_axis[0])) % 180
+        assert 60.0 - 1e-6 <= heading <= 120.0 + 1e-6
+        assert grasp.family == "top" and grasp.approach == (0.0, 0.0, -1.0)
+
+
+@pytest.fixture(scope="module")
+def cache():
+    from workers.world_cache import WorldCache
+
+    with WorldCache() as c:
+        yield c
+
+
+def _job(instance, start, steps, job_id, seed=0):
+    return RefinementJob(job_id, instance.key, instance.refiners, instance.scene, start,
+                         tuple(steps), seed=seed, budget=BUDGET,
+                         params=dict(instance.refiner_params))
+
+
+def _rtl_path(task, instance, solver, state, follow):
+    """The policy's path from ``state`` as steps, following outcome ``follow`` where it exists
+    (else ``ok``), with the abstract state after each step."""
+    steps, states = [], []
+    result = solver.solve(state)
+    while (a := result.action_for(state)) is not None:
+        matched = {m.name: m for m in match_outcomes(task, state, a,
+                                                     instance.outcomes(_ref(task, a)))}
+        name = follow if follow in matched else "ok"
+        steps.append(PathStep(_ref(task, a), name))
+        state = matched[name].successor
+        states.append(state)
+    return steps, states
+
+
+def test_cluttered_15_is_refined_after_the_obstructions_are_discovered(cache, record_property):
+    from workers.refine_path import refine_path
+
+    instance = DOMAIN.build("cluttered-15", seed=1)
+    lay = layout.generate_layout(15, 0.3, 1)
+    task = _task(instance)
+    solver = LAOStar(task)
+    state, concrete = task.init, instance.start
+    timings, discovered = [], []
+    for round_ in range(6):
+        steps, states = _rtl_path(task, instance, solver, state, "ok")
+        t0 = time.perf_counter()
+        result = refine_path(_job(instance, concrete, steps, f"round-{round_}", round_), cache)
+        timings.append((len(steps), result.status, round(time.perf_counter() - t0, 3)))
+        for conc, step, after in zip(result.concretizations, steps, states):
+            assert {o.name: o.effect for o in conc.outcomes} == {
+                o.name: o.effect for o in instance.outcomes(step.action)}
+            state, concrete = after, conc.outcome(step.outcome).state
+        if result.refined:
+            break
+        facts = result.failure.facts
+        # The target's pick is obstructed, by one to three of its neighbours.
+        assert steps[result.failure.depth].action.args[0] == "target"
+        assert facts and all(f.startswith("(obstructs traj_pick_target_") for f in facts)
+        assert 1 <= len(facts) <= 3 and {f.split()[-1][:-1] for f in facts} <= set(lay.neighbours)
+        discovered += facts
+        state = task.with_facts(state, facts)
+    record_property("timings", timings)
+    assert result.refined, timings
+    assert timings[0][1] == "failed"  # the first pick of the target from the start fails
+    assert task.is_goal(state) and instance.goal.conditions[0].holds(concrete)
+    # Every action before the final pick moved an obstructing neighbour out of the way.
+    assert all(s.action.args[0] in lay.neighbours for s in steps[:-1]) and len(steps) >= 3
+    # Every failure was at the root, so the root's model is the start plus the facts learned.
+    # Each sector's obstructers include a delicate neighbour (two of the three are), so the
+    # policy picks one at least: refine the branch where every delicate can is crushed (and goes
+    # to the bin), from the start state.
+    root = task.with_facts(task.init, discovered)
+    assert solver.solve(root).goal_probability == 1.0
+    steps, _ = _rtl_path(task, instance, solver, root, "crushed")
+    crushed = [s.action.args[0] for s in steps if s.outcome == "crushed"]
+    assert crushed and set(crushed) <= set(lay.delicate) and steps[-1].action.args[0] == "target"
+    for can in crushed:
+        assert PathStep(ActionRef("place", (can, "pose_bin", f"traj_bin_{can}")), "ok") in steps
+    t0 = time.perf_counter()
+    branch = refine_path(_job(instance, instance.start, steps, "crushed", 99), cache)
+    timings.append((len(steps), branch.status, round(time.perf_counter() - t0, 3)))
+    assert branch.refined, branch.failure
+    leaf = branch.concretizations[-1].outcome("ok").state
+    assert leaf.held.name == "target"
+    for can in crushed:
+        x, y, _ = leaf.object_pose(can).position
+        assert abs(x - BIN_CENTER[0]) <= BIN_INNER_HALF and abs(y - BIN_CENTER[1]) <= BIN_INNER_HALF
+        assert leaf.flag(f"crushed:{can}") is True
