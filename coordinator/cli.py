@@ -16,6 +16,7 @@ from typing import Sequence
 
 from coordinator.arguments import non_negative_int
 from coordinator.policy_commands import add_policy_commands
+from coordinator.solve_command import add_solve_commands
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_TIMEOUT = 0, 2, 3
 
@@ -86,6 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="give up after S seconds (exit code 3)")
     ssp.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     ssp.set_defaults(run=_cmd_ssp)
+    add_solve_commands(sub)
     add_policy_commands(sub)
     return parser
 

@@ -1,0 +1,206 @@
+"""The ``stamp solve``, ``stamp domains`` and ``stamp worker`` sub-commands.
+
+``stamp solve`` is the embedded default of the design: it opens the coordinator's zenoh session
+on a free loopback endpoint, starts ``--workers`` local worker processes that join it (the same
+``stamp worker`` code that joins from other machines), and runs :class:`~coordinator.hplan.HPlan`
+while a progress line on stderr shows coverage, paths and workers. ``--connect`` joins an existing
+zenoh network as well (a router, or a machine whose workers should help).
+
+Exit codes: 0 ``solved`` or ``partial`` (the target coverage was reached first); 1 ``infeasible``;
+2 bad input (unknown domain, problem or parameter); 3 ``timeout``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+from collections.abc import Sequence
+from contextlib import ExitStack
+from pathlib import Path
+
+from coordinator.arguments import non_negative_int, positive_float
+
+EXIT_OK, EXIT_INFEASIBLE, EXIT_BAD_INPUT, EXIT_TIMEOUT = 0, 1, 2, 3
+EXIT_OF_STATUS = {"solved": EXIT_OK, "partial": EXIT_OK, "infeasible": EXIT_INFEASIBLE,
+                  "timeout": EXIT_TIMEOUT}
+
+log = logging.getLogger(__name__)
+
+
+def _fraction(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got '{text}'") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {value}")
+    return value
+
+
+class ProgressLine:
+    """The live progress line on stderr: rewritten in place on a terminal, one line per second
+    (and at the end) otherwise, so logs stay readable."""
+
+    def __init__(self, stream=sys.stderr, quiet: bool = False) -> None:
+        self.stream = stream
+        self.quiet = quiet
+        self.tty = hasattr(stream, "isatty") and stream.isatty()
+        self._last_print = -1.0
+        self._last_text = ""
+
+    @staticmethod
+    def text(snap) -> str:
+        return (f"coverage {snap.coverage:.3f} of {snap.goal_probability:.3f}  "
+                f"paths {snap.refined_paths}/{snap.total_paths}  prg {snap.prg_nodes}  "
+                f"jobs {snap.jobs_in_flight}  workers {snap.workers}  {snap.elapsed:6.1f} s")
+
+    def update(self, snap, final: bool = False) -> None:
+        if self.quiet:
+            return
+        text = self.text(snap)
+        if self.tty:
+            self.stream.write("\r\x1b[2K" + text + ("\n" if final else ""))
+            self.stream.flush()
+        elif final or (snap.elapsed - self._last_print >= 1.0 and text != self._last_text):
+            print(text, file=self.stream, flush=True)
+            self._last_print = snap.elapsed
+        self._last_text = text
+
+
+def _cmd_domains(args: argparse.Namespace) -> int:
+    from domains.registry import installed_domains
+
+    domains = installed_domains()
+    if args.json:
+        print(json.dumps([d.to_plain() for d in domains.values()]))
+        return EXIT_OK
+    for d in domains.values():
+        print(f"{d.name}: {d.description}")
+        for p in d.parameters:
+            choices = f" (one of {', '.join(map(str, p.choices))})" if p.choices else ""
+            print(f"  --set {p.name}=<{type(p.default).__name__}>  default {p.default!r}"
+                  f"{choices}: {p.description}")
+        for p in d.problems:
+            params = " ".join(f"{k}={v}" for k, v in p.params.items())
+            print(f"  --problem {p.name}  {params}  {p.description}")
+    return EXIT_OK
+
+
+def _cmd_solve(args: argparse.Namespace) -> int:
+    from domains.registry import DomainError, get_domain, parse_overrides
+
+    try:
+        domain = get_domain(args.domain)
+        instance = domain.build(args.problem, parse_overrides(args.set or ()), args.seed)
+    except DomainError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    from coordinator.hplan import SolveOptions
+
+    options = SolveOptions(seed=args.seed, time_limit=args.time_limit,
+                           target_coverage=args.target_coverage, order=args.order,
+                           abstraction=args.abstraction)
+    summary, solve = run_solve(instance, options, workers=args.workers,
+                               connect=args.connect or (), progress=ProgressLine(quiet=args.quiet))
+    if args.out:
+        from common.policy_file import write_policy
+        from coordinator.policy_export import policy_file
+
+        write_policy(policy_file(solve), args.out)
+        summary["policy_file"] = str(Path(args.out))
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        for key in ("status", "coverage", "goal_probability", "refined_paths", "total_paths",
+                    "prg_nodes", "refined_actions", "time_s"):
+            print(f"{key:<17} {summary[key]}")
+    return EXIT_OF_STATUS[summary["status"]]
+
+
+def run_solve(instance, options, *, workers: int, connect: Sequence[str] = (),
+              progress: ProgressLine | None = None, log_dir: Path | None = None,
+              on_snapshot=None):
+    """Solve ``instance`` with ``workers`` local worker processes over zenoh on loopback (and
+    whatever joins through ``connect``); returns the summary and the finished
+    :class:`~coordinator.hplan.HPlan`. The one code path of ``stamp solve`` and the benchmark.
+    ``on_snapshot(snapshot, local_workers)`` sees every snapshot (and the local workers, for
+    fault injection)."""
+    import zenoh
+
+    from common.transport import free_tcp_endpoint, session_config
+    from coordinator.hplan import HPlan
+    from coordinator.local_workers import LocalWorkers
+    from coordinator.worker_pool import WorkerPool
+
+    endpoint = free_tcp_endpoint()
+    with ExitStack() as stack:
+        session = stack.enter_context(zenoh.open(session_config(listen=[endpoint],
+                                                                connect=list(connect))))
+        pool = WorkerPool(session)
+        stack.callback(pool.close)
+        local = None
+        if workers:
+            local = stack.enter_context(LocalWorkers(endpoint, workers, log_dir=log_dir))
+        solve = HPlan(instance, pool, options)
+        snap = None
+        for snap in solve.run():
+            if progress is not None:
+                progress.update(snap)
+            if on_snapshot is not None:
+                on_snapshot(snap, local)
+        if progress is not None and snap is not None:
+            progress.update(snap, final=True)
+        return solve.summary(), solve
+
+
+def add_solve_commands(sub: argparse._SubParsersAction) -> None:
+    """Register ``solve``, ``domains`` and ``worker`` on the ``stamp`` parser."""
+    solve = sub.add_parser(
+        "solve", help="compute a task and motion policy with local (and remote) workers",
+        description="Refine the abstract policy of a domain's problem into motion plans, "
+                    "most probable and cheapest paths first, until the target coverage.")
+    solve.add_argument("domain", help="a domain (see stamp domains)")
+    solve.add_argument("--problem", help="a named problem of the domain (default: its first)")
+    solve.add_argument("--set", action="append", metavar="KEY=VALUE",
+                       help="set a problem parameter (repeatable)")
+    solve.add_argument("--seed", type=non_negative_int, default=0,
+                       help="layout and search seed (default 0)")
+    solve.add_argument("--workers", type=non_negative_int, default=os.cpu_count() or 1,
+                       help="local worker processes (default: the number of cores)")
+    solve.add_argument("--connect", action="append", metavar="ENDPOINT",
+                       help="also join this zenoh endpoint (e.g. tcp/10.0.0.5:7447), repeatable")
+    solve.add_argument("--time-limit", type=positive_float, default=300.0, metavar="S",
+                       help="stop after S seconds (status timeout, exit code 3); default 300")
+    solve.add_argument("--target-coverage", type=_fraction, default=1.0, metavar="X",
+                       help="stop once coverage reaches X (default 1.0)")
+    solve.add_argument("--order", choices=("pc", "random"), default="pc",
+                       help="refine paths by largest p/c (default) or at random (the baseline)")
+    solve.add_argument("--abstraction", choices=("eager", "lazy"), default="eager",
+                       help="replan on new failure facts at once (default) or when no "
+                            "refinement job is left")
+    solve.add_argument("--out", metavar="FILE", help="write the policy file (stamp-policy/1)")
+    solve.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    solve.add_argument("-q", "--quiet", action="store_true", help="no progress line")
+    solve.set_defaults(run=_cmd_solve)
+
+    domains = sub.add_parser("domains", help="list the domains, their parameters and problems")
+    domains.add_argument("--json", action="store_true", help="print one JSON array")
+    domains.set_defaults(run=_cmd_domains)
+
+    worker = sub.add_parser("worker", help="run one worker that joins a coordinator",
+                            description="Serve refinement jobs of any coordinator reachable "
+                                        "through the endpoint.")
+    from workers.service import add_arguments
+
+    add_arguments(worker)
+    worker.set_defaults(run=_cmd_worker)
+
+
+def _cmd_worker(args: argparse.Namespace) -> int:
+    from workers.service import run_from_args
+
+    return run_from_args(args)
+

@@ -1,0 +1,101 @@
+"""``stamp solve`` end to end: real zenoh on loopback, real worker processes, real PyBullet and
+OMPL; the policy file it writes passes ``stamp validate`` with the coverage it reported."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from coordinator.hplan import SolveOptions
+from coordinator.solve_command import run_solve
+from domains.registry import get_domain
+
+STAMP = [sys.executable, "-m", "coordinator.cli"]
+ENV = {**os.environ, "PYTHONUNBUFFERED": "1"}
+
+
+def stamp(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
+    return subprocess.run([*STAMP, *args], capture_output=True, text=True, timeout=timeout,
+                          env=ENV)
+
+
+def last_json(stdout: str) -> dict:
+    return json.loads(stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("domain, problem, limit", [
+    ("cluttered_table", "cluttered-15", 120),
+    ("find_the_can", "find-the-can", 60),
+])
+def test_solve_then_validate(tmp_path: Path, domain: str, problem: str, limit: int):
+    out = tmp_path / "p.json"
+    run = stamp("solve", domain, "--problem", problem, "--seed", "1", "--workers", "2",
+                "--time-limit", str(limit), "--json", "--out", str(out))
+    assert run.returncode == 0, run.stderr
+    report = last_json(run.stdout)
+    assert report["status"] == "solved", report
+    assert report["coverage"] == pytest.approx(report["goal_probability"])
+    assert report["refined_paths"] == report["total_paths"] > 0
+    assert report["time_s"] < limit
+    times = [t for t, _ in report["timeline"]]
+    coverage = [c for _, c in report["timeline"]]
+    assert times == sorted(times) and coverage == sorted(coverage)
+    assert coverage[-1] == report["coverage"]
+    assert "coverage" in run.stderr and "workers" in run.stderr  # the progress line
+    check = stamp("validate", str(out), "--json")
+    assert check.returncode == 0, check.stdout + check.stderr
+    verdict = last_json(check.stdout)
+    assert verdict["valid"] is True, verdict["errors"]
+    assert verdict["covered_probability"] == pytest.approx(report["coverage"], abs=1e-9)
+    assert verdict["paths_checked"] >= report["refined_paths"]
+
+
+@pytest.mark.slow
+def test_killing_a_worker_does_not_stop_the_solve():
+    instance = get_domain("cluttered_table").build("cluttered-15", seed=1)
+    killed = []
+
+    def kill_one_when_both_busy(snap, local):
+        if not killed and snap.jobs_in_flight >= 1 and snap.workers == 2:
+            local.kill(0)
+            killed.append(snap.elapsed)
+
+    summary, solve = run_solve(instance, SolveOptions(seed=1, time_limit=120.0), workers=2,
+                               on_snapshot=kill_one_when_both_busy)
+    assert killed, "no moment with two workers and a job in flight"
+    assert summary["status"] == "solved", summary
+    assert summary["coverage"] == pytest.approx(1.0)
+    assert summary["workers"] == 1
+
+
+def test_bad_domain_problem_and_parameter_are_exit_code_2():
+    for args, words in [
+        (["solve", "no_such_domain"], ["no_such_domain", "cluttered_table"]),
+        (["solve", "cluttered_table", "--problem", "nope"], ["nope", "cluttered-15"]),
+        (["solve", "cluttered_table", "--set", "n_cans=many"], ["n_cans", "many"]),
+        (["solve", "cluttered_table", "--set", "whatever=1"], ["whatever"]),
+        (["solve", "cluttered_table", "--set", "novalue"], ["KEY=VALUE"]),
+    ]:
+        run = stamp(*args, "--workers", "0", timeout=60)
+        assert run.returncode == 2, (args, run.stderr)
+        assert "Traceback" not in run.stderr
+        for word in words:
+            assert word in run.stderr, (args, run.stderr)
+
+
+def test_domains_lists_both_domains_with_problems():
+    run = stamp("domains", "--json", timeout=60)
+    assert run.returncode == 0, run.stderr
+    domains = {d["name"]: d for d in last_json(run.stdout)}
+    assert {"cluttered_table", "find_the_can"} <= set(domains)
+    names = {p["name"] for p in domains["cluttered_table"]["problems"]}
+    assert {"cluttered-15", "cluttered-20", "cluttered-25"} <= names
+    assert any(p["name"] == "find-the-can" for p in domains["find_the_can"]["problems"])
+    text = stamp("domains", timeout=60)
+    assert "cluttered_table" in text.stdout and "--problem cluttered-15" in text.stdout
