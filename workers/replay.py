@@ -193,6 +193,21 @@ class ReplayWorld:
                 return found
         return found
 
+    def body_penetrations(self, name: str) -> list[Penetration]:
+        """What body ``name`` penetrates at the current poses: every other scene body and the
+        robot (an object an outcome reveals must touch nothing, see ``workers.validate``)."""
+        found = []
+        body = self.bodies[name]
+        others = [b for b in self.bodies.values() if b != body] + [self.robot]
+        if self.platform is not None:
+            others.append(self.platform)
+        for other in others:
+            hit = self._deepest(body, other)
+            if hit:
+                found.append(Penetration(self._label(body, hit[1]), self._label(other, hit[2]),
+                                         -hit[0]))
+        return found
+
     def close(self) -> None:
         """Disconnect the client."""
         p.disconnect(self.client)

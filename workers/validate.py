@@ -13,7 +13,12 @@ from the file alone (:mod:`workers.replay`, not the refiners' code) and checks:
 - **attachments**: the held object moves with the gripper (it is placed at ``ee * grasp`` at every
   state); a grasp between segments finds the object where the gripper is
   (:data:`ATTACH_POSITION_TOL`, :data:`ATTACH_ANGLE_TOL`); a release leaves it there; every child
-  state's held object and free object poses agree with the replay;
+  state's held object and free object poses agree with the replay, except for **revealed**
+  objects: an object whose flag ``hidden:<name>`` is true in the node's state (its pose there is a
+  placeholder: where it is, is not known yet) and that the edge never holds may have another pose
+  in a child (an outcome that observes it, e.g. a drawer found to hold a can); the replay then
+  puts it there and checks that it penetrates nothing (scene bodies, the robot at the
+  trajectory's end, the held object);
 - **goal leaves**: a leaf marked ``goal`` has a concrete state meeting the file's goal conditions
   and, when the file gives its abstract atoms, holds the goal atoms.
 
@@ -52,6 +57,8 @@ ATTACH_ANGLE_TOL = 1e-2
 """Radians an object may be rotated from where the gripper has it."""
 PROBABILITY_TOL = 1e-6
 """How far from 1 an edge's outcome probabilities may sum."""
+HIDDEN_FLAG = "hidden:{name}"
+"""Flag of an object whose pose is not known yet (see the module docstring: revealed objects)."""
 
 
 @dataclass(frozen=True)
@@ -118,6 +125,8 @@ class _EdgeReplay:
                 state.held is None or state.held.name != body.name
             ):
                 free[body.name] = body.pose
+        hidden = {n for n in free if state.flag(HIDDEN_FLAG.format(name=n)) is True}
+        hidden -= {s.held.name for s in edge.segments if s.held is not None}
         held = state.held
         q_prev = self.spec.vector_from_config(state.robot)
         for k, segment in enumerate(edge.segments):
@@ -157,7 +166,7 @@ class _EdgeReplay:
                               "concrete state")
                 continue
             errors += [f"outcome {o.name}: child n{child.id}: {e}"
-                       for e in self._child(child.state, q_prev, held, free)]
+                       for e in self._child(child.state, q_prev, held, free, hidden)]
         return errors
 
     def _attachment(self, held, new, free, movable, where) -> str | None:
@@ -201,7 +210,7 @@ class _EdgeReplay:
                     return f"{where}, {at}: collision: {hits[0].describe()}"
         return None
 
-    def _child(self, child: ConcreteState, q_end, held, free) -> list[str]:
+    def _child(self, child: ConcreteState, q_end, held, free, hidden) -> list[str]:
         errors = []
         gap = _gap(self.spec.vector_from_config(child.robot), q_end)
         if gap > CONFIG_TOL:
@@ -217,13 +226,24 @@ class _EdgeReplay:
                     errors.append(f"{name} is free after the replay but has no pose in the state")
                 continue
             dp, da = _pose_gap(stated, pose)
-            if dp > ATTACH_POSITION_TOL or da > ATTACH_ANGLE_TOL:
+            if name in hidden and (dp > ATTACH_POSITION_TOL or da > ATTACH_ANGLE_TOL):
+                errors += self._revealed(name, stated, pose)
+            elif dp > ATTACH_POSITION_TOL or da > ATTACH_ANGLE_TOL:
                 errors.append(f"{name} is stated {dp * 1000:.1f} mm / {da:.3f} rad away from "
                               "where the replay leaves it")
         for name in child_free:
             if name not in free:
                 errors.append(f"{name} has a free pose in the state but is held in the replay")
         return errors
+
+    def _revealed(self, name: str, stated: Pose, replayed: Pose) -> list[str]:
+        """Errors of a hidden object that a child reveals at ``stated``: it must penetrate
+        nothing where the trajectory leaves the world."""
+        world = self.world
+        world.place(name, stated)
+        hits = world.body_penetrations(name)
+        world.place(name, replayed)
+        return [f"{name} is revealed in collision: {hits[0].describe()}"] if hits else []
 
 
 def _first_paths(policy: PolicyFile) -> dict[int, FilePath]:
