@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import pybullet as p
 
-from common.concrete_state import HeldObject
+from common.concrete_state import HeldObject, Pose
 from workers.world import World, attach, make_config_setter
 
 PENETRATION_MARGIN = 1e-3
@@ -181,3 +181,21 @@ class CollisionChecker:
             for name in (c.body_a, c.body_b)
             if name not in ("robot", held)
         )
+
+
+def bodies_penetrated(world: World, name: str, pose: Pose, *, robot: bool = False) -> list[str]:
+    """The scene bodies (and ``"robot"`` with ``robot=True``) that body ``name`` would penetrate
+    by more than :data:`PENETRATION_MARGIN` at ``pose``; the body is left there (callers put the
+    world in the state they need before every piece of work)."""
+    cid = world.client
+    body = world.bodies[name]
+    p.resetBasePositionAndOrientation(body, pose.position, pose.orientation, physicsClientId=cid)
+    others = list(world.bodies.items()) + ([("robot", world.robot.body)] if robot else [])
+    hit = []
+    for other_name, other in others:
+        if other == body:
+            continue
+        points = p.getClosestPoints(body, other, 0.0, physicsClientId=cid)
+        if any(c[8] < -PENETRATION_MARGIN for c in points):
+            hit.append(other_name)
+    return hit

@@ -53,7 +53,7 @@ from common.refinement import (
     Segment,
 )
 from common.scene import Cylinder
-from workers.collision import PENETRATION_MARGIN, CollisionChecker
+from workers.collision import CollisionChecker, bodies_penetrated
 from workers.concretize import Failure
 from workers.ik import IKResult, solve_ik
 from workers.motion import default_resolution, interpolate, motion_is_valid, plan_motion
@@ -446,18 +446,7 @@ def _robot_xy(setting: _Setting, state: ConcreteState) -> tuple[float, float]:
 
 def _occupants(setting: _Setting, can: str, pose: Pose, state: ConcreteState) -> list[str]:
     """Bodies (other than the can and the robot) the can would penetrate at ``pose``."""
-    world = setting.world
-    cid = world.client
-    body = world.bodies[can]
-    p.resetBasePositionAndOrientation(body, pose.position, pose.orientation, physicsClientId=cid)
-    hit = []
-    for name, other in world.bodies.items():
-        if name == can:
-            continue
-        points = p.getClosestPoints(body, other, 0.0, physicsClientId=cid)
-        if any(c[8] < -PENETRATION_MARGIN for c in points):
-            hit.append(name)
-    return hit
+    return bodies_penetrated(setting.world, can, pose)
 
 
 def _try_place(setting: _Setting, state: ConcreteState, action: ActionRef, role: dict[str, str],

@@ -53,7 +53,7 @@ from common.scene import Box
 from domains.find_the_can import model
 from domains.find_the_can.scene import Layout, drawer_body, hidden_flag, revealed_can_pose
 from workers import pick_place
-from workers.collision import PENETRATION_MARGIN, CollisionChecker
+from workers.collision import CollisionChecker, bodies_penetrated
 from workers.concretize import Failure
 from workers.ik import IKResult, solve_ik
 from workers.motion import default_resolution, motion_is_valid, plan_motion
@@ -230,22 +230,6 @@ def _plan(setting: _Setting, q_from, q_to, checker: CollisionChecker, rng: rando
     return plan.path
 
 
-def _touching(world: World, name: str, pose: Pose) -> list[str]:
-    """Bodies (the robot included) that body ``name`` would penetrate at ``pose``; the body is
-    left there."""
-    cid = world.client
-    body = world.bodies[name]
-    p.resetBasePositionAndOrientation(body, pose.position, pose.orientation, physicsClientId=cid)
-    hit = []
-    for other_name, other in [*world.bodies.items(), ("robot", world.robot.body)]:
-        if other == body:
-            continue
-        points = p.getClosestPoints(body, other, 0.0, physicsClientId=cid)
-        if any(c[8] < -PENETRATION_MARGIN for c in points):
-            hit.append(other_name)
-    return hit
-
-
 # -- open and close -------------------------------------------------------------------------------
 
 
@@ -344,7 +328,7 @@ def _generate_open(setting: _Setting, state: ConcreteState, action: ActionRef,
         objects += ((body, slide.released),)
         can_pose = revealed_can_pose(setting.layout, slide.released)
         set_state(setting.world, ConcreteState(robot, objects, None, state.flags))
-        hit = _touching(setting.world, can, can_pose)
+        hit = bodies_penetrated(setting.world, can, can_pose, robot=True)
         if hit:
             yield Failure((), f"the can found in {body} would touch {', '.join(hit)}")
             continue
