@@ -66,8 +66,15 @@ def session_config(
     connect: Sequence[str] = (),
     *,
     lease_ms: int = LEASE_MS,
+    mode: str = "peer",
 ) -> zenoh.Config:
     """A peer-mode zenoh configuration that listens on ``listen`` and connects to ``connect``.
+
+    ``mode="client"`` is what workers use: a client reaches the coordinator whether it connects
+    to the coordinator's own endpoint or to a router both connect to (measured: two peers joined
+    only through a router do not hear each other), and it reconnects by itself when the
+    coordinator comes back after a restart; ``mode="router"`` forwards between the sessions
+    connected to it, as a zenoh router process does.
 
     - no multicast scouting, no gossip: links are exactly the endpoints given (and a peer with no
       ``listen`` endpoints opens no port at all, where zenoh's default listens on every
@@ -81,9 +88,11 @@ def session_config(
     """
     if lease_ms <= 0:
         raise ValueError("lease_ms must be positive")
+    if mode not in ("peer", "client", "router"):
+        raise ValueError(f"mode must be peer, client or router, not {mode!r}")
     config = zenoh.Config()
     settings: Mapping[str, object] = {
-        "mode": "peer",
+        "mode": mode,
         "scouting/multicast/enabled": False,
         "scouting/gossip/enabled": False,
         "listen/endpoints": list(listen),

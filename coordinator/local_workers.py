@@ -63,6 +63,10 @@ class LocalWorkers:
             command.append("-v")
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in (str(_ROOT), env.get("PYTHONPATH")) if p)
+        # One worker is one core's worth of work: no BLAS thread pools competing with the
+        # other workers (the user's own setting wins).
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            env.setdefault(var, "1")
         if log_dir is not None:
             log_dir.mkdir(parents=True, exist_ok=True)
         try:

@@ -3,8 +3,9 @@
 ``stamp solve`` is the embedded default of the design: it opens the coordinator's zenoh session
 on a free loopback endpoint, starts ``--workers`` local worker processes that join it (the same
 ``stamp worker`` code that joins from other machines), and runs :class:`~coordinator.hplan.HPlan`
-while a progress line on stderr shows coverage, paths and workers. ``--connect`` joins an existing
-zenoh network as well (a router, or a machine whose workers should help).
+while a progress line on stderr shows coverage, paths and workers. ``--listen`` opens the session
+on endpoints other machines can reach (``stamp worker --connect`` joins there); ``--connect``
+joins an existing zenoh network as well (a router that workers connect to).
 
 Exit codes: 0 ``solved`` or ``partial`` (the target coverage was reached first); 1 ``infeasible``;
 2 bad input (unknown domain, problem or parameter); 3 ``timeout``.
@@ -104,7 +105,8 @@ def _cmd_solve(args: argparse.Namespace) -> int:
                            target_coverage=args.target_coverage, order=args.order,
                            abstraction=args.abstraction)
     summary, solve = run_solve(instance, options, workers=args.workers,
-                               connect=args.connect or (), progress=ProgressLine(quiet=args.quiet))
+                               connect=args.connect or (), listen=args.listen or (),
+                               progress=ProgressLine(quiet=args.quiet))
     if args.out:
         from common.policy_file import write_policy
         from coordinator.policy_export import policy_file
@@ -120,9 +122,19 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     return EXIT_OF_STATUS[summary["status"]]
 
 
+def local_endpoint(listen: str) -> str:
+    """Where a local worker connects to reach a coordinator listening on ``listen`` (an
+    all-interfaces address means loopback)."""
+    proto, _, address = listen.partition("/")
+    host, _, port = address.rpartition(":")
+    if host in ("0.0.0.0", "[::]", ""):
+        host = "127.0.0.1"
+    return f"{proto}/{host}:{port}"
+
+
 def run_solve(instance, options, *, workers: int, connect: Sequence[str] = (),
-              progress: ProgressLine | None = None, log_dir: Path | None = None,
-              on_snapshot=None):
+              listen: Sequence[str] = (), progress: ProgressLine | None = None,
+              log_dir: Path | None = None, on_snapshot=None):
     """Solve ``instance`` with ``workers`` local worker processes over zenoh on loopback (and
     whatever joins through ``connect``); returns the summary and the finished
     :class:`~coordinator.hplan.HPlan`. The one code path of ``stamp solve`` and the benchmark.
@@ -135,10 +147,11 @@ def run_solve(instance, options, *, workers: int, connect: Sequence[str] = (),
     from coordinator.local_workers import LocalWorkers
     from coordinator.worker_pool import WorkerPool
 
-    endpoint = free_tcp_endpoint()
+    endpoints = list(listen) or [free_tcp_endpoint()]
     with ExitStack() as stack:
-        session = stack.enter_context(zenoh.open(session_config(listen=[endpoint],
+        session = stack.enter_context(zenoh.open(session_config(listen=endpoints,
                                                                 connect=list(connect))))
+        endpoint = local_endpoint(endpoints[0])
         pool = WorkerPool(session)
         stack.callback(pool.close)
         local = None
@@ -171,7 +184,11 @@ def add_solve_commands(sub: argparse._SubParsersAction) -> None:
     solve.add_argument("--workers", type=non_negative_int, default=os.cpu_count() or 1,
                        help="local worker processes (default: the number of cores)")
     solve.add_argument("--connect", action="append", metavar="ENDPOINT",
-                       help="also join this zenoh endpoint (e.g. tcp/10.0.0.5:7447), repeatable")
+                       help="also join this zenoh endpoint (e.g. a router, tcp/10.0.0.5:7447), "
+                            "repeatable")
+    solve.add_argument("--listen", action="append", metavar="ENDPOINT",
+                       help="listen here for workers of other machines (e.g. "
+                            "tcp/0.0.0.0:7447; default: a free loopback port), repeatable")
     solve.add_argument("--time-limit", type=positive_float, default=300.0, metavar="S",
                        help="stop after S seconds (status timeout, exit code 3); default 300")
     solve.add_argument("--target-coverage", type=_fraction, default=1.0, metavar="X",

@@ -5,8 +5,9 @@ coordinator. The worker:
 
 1. imports its refiner libraries (PyBullet, OMPL) before joining, so that a worker the
    coordinator sees is ready to work;
-2. opens a zenoh session connecting to the given endpoints (:func:`common.transport.session_config`;
-   it keeps retrying if the coordinator is not up yet);
+2. opens a zenoh client session connecting to the given endpoints (the coordinator's, or a
+   router's: :func:`common.transport.session_config`); it keeps retrying until one answers, and
+   the session reconnects by itself if the coordinator restarts;
 3. declares a subscriber on its job key, a queryable on its info key, then its liveliness token
    (see :mod:`common.transport` for the keys);
 4. loops: takes the next job, runs :func:`workers.refine_path.refine_path` with its
@@ -210,7 +211,28 @@ def worker_config(connect: Sequence[str]) -> zenoh.Config:
             raise ValueError(
                 f"invalid endpoint {endpoint!r} (expected PROTOCOL/ADDRESS, e.g. tcp/10.0.0.5:7447)"
             ) from None
-    return session_config(connect=connect)
+    return session_config(connect=connect, mode="client")
+
+
+OPEN_RETRY_S = (0.25, 4.0)
+"""First and largest wait (seconds, doubling) between attempts to reach the coordinator."""
+
+
+def _open_session(config: zenoh.Config, stop: threading.Event, parent_pid: int | None,
+                  connect: Sequence[str]) -> zenoh.Session | None:
+    """The worker's session, once an endpoint answers (a worker may start before its
+    coordinator or router); ``None`` if told to stop first."""
+    wait, announced = OPEN_RETRY_S[0], False
+    while not stop.is_set() and not _parent_gone(parent_pid):
+        try:
+            return zenoh.open(config)
+        except zenoh.ZError as exc:
+            if not announced:
+                log.warning("no answer at %s yet (%s); retrying", ", ".join(connect), exc)
+                announced = True
+        stop.wait(wait)
+        wait = min(2 * wait, OPEN_RETRY_S[1])
+    return None
 
 
 def _parent_gone(parent_pid: int | None) -> bool:
@@ -257,7 +279,10 @@ def run_worker(
             return EXIT_OK
         hello = WorkerHello(worker_id, socket.gethostname(), os.getpid(), refiners,
                             PROTOCOL_VERSION, started_at).to_msgpack()
-        with WorldCache() as cache, zenoh.open(config) as session:
+        session = _open_session(config, stop, parent_pid, connect)
+        if session is None:
+            return EXIT_OK
+        with WorldCache() as cache, session:
             _serve(session, keys, worker_id, hello, cache, stop, busy, parent_pid)
     except zenoh.ZError as exc:
         log.error("worker %s: zenoh: %s", worker_id, exc)
