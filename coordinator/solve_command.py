@@ -1,4 +1,4 @@
-"""The ``stamp solve``, ``stamp domains`` and ``stamp worker`` sub-commands.
+"""The ``stamp solve``, ``stamp domains``, ``stamp worker`` and ``stamp router`` sub-commands.
 
 ``stamp solve`` is the embedded default of the design: it opens the coordinator's zenoh session
 on a free loopback endpoint, starts ``--workers`` local worker processes that join it (the same
@@ -170,7 +170,7 @@ def run_solve(instance, options, *, workers: int, connect: Sequence[str] = (),
 
 
 def add_solve_commands(sub: argparse._SubParsersAction) -> None:
-    """Register ``solve``, ``domains`` and ``worker`` on the ``stamp`` parser."""
+    """Register ``solve``, ``domains``, ``router`` and ``worker`` on the ``stamp`` parser."""
     solve = sub.add_parser(
         "solve", help="compute a task and motion policy with local (and remote) workers",
         description="Refine the abstract policy of a domain's problem into motion plans, "
@@ -210,10 +210,39 @@ def add_solve_commands(sub: argparse._SubParsersAction) -> None:
     worker = sub.add_parser("worker", help="run one worker that joins a coordinator",
                             description="Serve refinement jobs of any coordinator reachable "
                                         "through the endpoint.")
+    router = sub.add_parser("router", help="run a zenoh router for coordinators and workers "
+                                           "on machines that do not reach each other directly")
+    router.add_argument("--listen", action="append", metavar="ENDPOINT", required=True,
+                        help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)")
+    router.set_defaults(run=_cmd_router)
+
     from workers.service import add_arguments
 
     add_arguments(worker)
     worker.set_defaults(run=_cmd_worker)
+
+
+def _cmd_router(args: argparse.Namespace) -> int:
+    """A zenoh router that coordinators and workers on other machines both connect to, until
+    SIGTERM or SIGINT."""
+    import signal
+    import threading
+
+    import zenoh
+
+    from common.transport import session_config
+
+    stop = threading.Event()
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(signum, lambda *_: stop.set())
+    try:
+        with zenoh.open(session_config(listen=args.listen, mode="router")):
+            log.info("router listening on %s", ", ".join(args.listen))
+            stop.wait()
+    except zenoh.ZError as exc:
+        print(f"error: cannot listen on {', '.join(args.listen)}: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    return EXIT_OK
 
 
 def _cmd_worker(args: argparse.Namespace) -> int:

@@ -51,6 +51,20 @@ def test_coordinator_and_worker_meet_through_a_router():
     assert report["status"] == "solved" and report["coverage"] == pytest.approx(1.0)
 
 
+@pytest.mark.slow
+def test_stamp_router_routes_and_stops_on_sigterm():
+    router_endpoint = free_tcp_endpoint()
+    router = subprocess.Popen([*STAMP, "router", "--listen", router_endpoint],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        report = _solve_with_remote_worker(["--connect", router_endpoint], router_endpoint)
+    finally:
+        router.send_signal(signal.SIGTERM)
+        router.communicate(timeout=30)
+    assert report["status"] == "solved"
+    assert router.returncode == 0
+
+
 def test_router_mode_is_checked():
     with pytest.raises(ValueError, match="peer, client or router"):
         session_config(mode="satellite")
