@@ -3,15 +3,14 @@
 The geometric tests use real PyBullet worlds and OMPL motions (no mocks): every RTL path of the
 policy is refined by ``refine_path`` jobs, written as a policy file and replayed by
 ``workers.validate``. Finding the can moves it from its hidden placeholder onto a drawer without
-the robot touching it; the validator accepts that only once it knows *revealed* objects (flag
-``hidden:<name>``, see ``domains.find_the_can.scene``). Until then the replay tests check that
-the reveal is the only thing it objects to, and are marked xfail.
+the robot touching it; the validator accepts that for *revealed* objects (flag
+``hidden:<name>``, see ``domains.find_the_can.scene`` and ``workers.validate``), when the
+revealed object penetrates nothing.
 """
 
 from __future__ import annotations
 
 import math
-import re
 import statistics
 import subprocess
 import sys
@@ -211,29 +210,12 @@ def test_any_prior_gives_goal_probability_one_at_the_cheaper_order(p):
 
 # -- refinement and validation, for real ----------------------------------------------------------
 
-REVEAL_ERROR = re.compile(r"outcome found: child n\d+: can is stated [\d.]+ mm / [\d.]+ rad away "
-                          r"from where the replay leaves it$")
-"""What a validator that does not know revealed objects says of a drawer found to hold the can."""
-
-
-def _reveals_supported() -> bool:
-    import workers.validate
-
-    return hasattr(workers.validate, "HIDDEN_FLAG")
-
 
 def _check_replays(reports) -> None:
-    """Each ``(report, covered)``: the report is valid with ``covered`` probability; or, with a
-    validator that does not know revealed objects, it objects to nothing but the reveals (and
-    the test is an expected failure)."""
-    if _reveals_supported():
-        for report, covered in reports:
-            assert report.valid, report.errors
-            assert report.covered_probability == pytest.approx(covered)
-        return
-    for report, _ in reports:
-        assert report.errors and all(REVEAL_ERROR.search(e) for e in report.errors), report.errors
-    pytest.xfail("workers.validate does not accept revealed objects yet (flag hidden:<name>)")
+    """Each ``(report, covered)``: the report is valid with ``covered`` probability."""
+    for report, covered in reports:
+        assert report.valid, report.errors
+        assert report.covered_probability == pytest.approx(covered)
 
 
 @pytest.fixture(scope="module")
@@ -328,8 +310,6 @@ def test_chained_jobs_refine_the_whole_policy_with_full_coverage(cache, tmp_path
 @pytest.mark.slow
 def test_the_replay_refuses_a_can_revealed_sunk_into_its_drawer(cache):
     """The reveal rule is no loophole: a found can must stand where it touches nothing."""
-    if not _reveals_supported():
-        pytest.skip("workers.validate does not accept revealed objects yet")
     from workers.refine_path import refine_path
     from workers.validate import validate_policy
 
