@@ -170,3 +170,29 @@ def test_target_coverage_stops_early_as_partial():
     solve, snaps = run(TOSS, FakeDispatcher(), target_coverage=0.15)
     assert solve.status == "partial"
     assert snaps[-1].coverage == pytest.approx(0.2)
+
+
+def test_the_loop_keeps_merging_and_publishing_while_the_solver_replans():
+    import threading
+    import time
+
+    from coordinator.abstract_model import AbstractModel
+
+    class SlowReplans(AbstractModel):
+        def solve(self, state, steps_left):
+            if threading.current_thread().name == "stamp-planner":
+                time.sleep(1.0)
+            return super().solve(state, steps_left)
+
+    # tails (refined first) finds its way blocked; the replan takes a second, during which the
+    # heads branch is refined and published.
+    blocked = lambda a, n: ("(blocked rt)",) if a.args[-1:] == ("rt",) else None  # noqa: E731
+    solve = HPlan(TOSS, FakeDispatcher(fail=blocked, workers_count=2),
+                  SolveOptions(time_limit=20.0), model=SlowReplans(TOSS))
+    during_replan = []
+    for snap in solve.run():
+        if solve.planner.pending:
+            during_replan.append(snap.coverage)
+    assert max(during_replan) == pytest.approx(0.8)
+    assert solve.status == "solved"
+    assert solve.totals().goal_probability == pytest.approx(0.8)  # tails is a dead end now
