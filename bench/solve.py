@@ -1,0 +1,335 @@
+"""End-to-end benchmark of ``stamp solve``: solve times, p/c against random order, worker scaling.
+
+Everything runs through :func:`coordinator.solve_command.run_solve`, the code path of
+``stamp solve``: the coordinator's zenoh session on a free loopback port, local worker processes
+joining it, real PyBullet and OMPL. Sections (``--sections``, default all):
+
+- **solve**: cluttered-15 and find-the-can, seeds ``1..runs``, ``--workers`` workers (default 2):
+  time until ``status`` is ``solved`` (coverage = goal probability); median over the runs, beside
+  the paper's times (1,120 s and 36.7 s). ``time_s`` is the solve's own clock (from the moment
+  the coordinator has its session and the workers are starting); ``wall_s`` adds process
+  start-up.
+- **order**: the same problem and seed solved with ``--order pc`` and ``--order random``, one
+  after the other for each seed; the time at which coverage first reaches 80% of its final
+  value, median per order, and the ratio of the medians (target: at most 0.3). The problem
+  (``--order-problem``, default cluttered-15-p0.9 with every non-target can delicate) is one
+  whose policy tree branches on several crushes, so paths differ in probability.
+- **scaling**: refinement throughput (refined actions per second) with 1 and with 2 workers on
+  the same batch of jobs (every RTL path of a solved policy, refined again from the root with
+  fresh seeds), submitted through the coordinator's worker pool so that workers never wait for
+  work; 1- and 2-worker runs alternate; median ratio (target: at least 1.8). The solve times
+  with 1 and 2 workers are reported as well: they also contain the serial part of a solve
+  (each discovered obstruction must be replanned before the next job exists).
+
+Output: the tables on stdout, ``bench/results/solve.md``, ``solve.json`` (every run) and
+``solve.png`` (coverage over time for both orders, with matplotlib).
+
+Usage: ``python bench/solve.py [--runs 5] [--workers 2] [--sections solve,order,scaling]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from common.refinement import Budget, PathStep, RefinementJob  # noqa: E402
+from coordinator.events import JobDone, JobLost  # noqa: E402
+from coordinator.hplan import HPlan, SolveOptions  # noqa: E402
+from coordinator.solve_command import run_solve  # noqa: E402
+from domains.registry import ProblemInstance, get_domain  # noqa: E402
+
+log = logging.getLogger("bench.solve")
+
+PAPER_SECONDS = {"cluttered-15": 1120.0, "find-the-can": 36.7}
+TARGET_SECONDS = {"cluttered-15": 20.0, "find-the-can": 2.0}
+ORDER_TARGET = 0.3
+SCALING_TARGET = 1.8
+COVERAGE_FRACTION = 0.8
+
+
+@dataclass(frozen=True)
+class Run:
+    """One solve: what it was and what it reported."""
+
+    section: str
+    domain: str
+    problem: str
+    seed: int
+    workers: int
+    order: str
+    status: str
+    time_s: float
+    wall_s: float
+    coverage: float
+    goal_probability: float
+    refined_actions: int
+    jobs: int
+    replans: int
+    timeline: list
+
+    def time_to(self, fraction: float) -> float | None:
+        """When coverage first reached ``fraction`` of its final value."""
+        final = self.coverage
+        if final <= 0:
+            return None
+        for t, c in self.timeline:
+            if c >= fraction * final - 1e-12:
+                return t
+        return None
+
+
+def solve_once(section: str, domain: str, problem: str, overrides: dict, seed: int, workers: int,
+               order: str, time_limit: float) -> tuple[Run, HPlan]:
+    instance = get_domain(domain).build(problem, overrides, seed)
+    started = time.perf_counter()
+    summary, solve = run_solve(instance, SolveOptions(seed=seed, time_limit=time_limit,
+                                                      order=order), workers=workers)
+    run = Run(section, domain, problem, seed, workers, order, summary["status"],
+              summary["time_s"], time.perf_counter() - started, summary["coverage"],
+              summary["goal_probability"], summary["refined_actions"],
+              summary["jobs"]["submitted"], summary["replans"], summary["timeline"])
+    log.info("%s %s seed %d %s x%d: %s in %.2f s (coverage %.3f)", section, problem, seed, order,
+             workers, run.status, run.time_s, run.coverage)
+    return run, solve
+
+
+def median(values):
+    values = [v for v in values if v is not None]
+    return statistics.median(values) if values else None
+
+
+def fmt(value, digits: int = 2) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+# -- sections -------------------------------------------------------------------------------------
+
+
+def section_solve(args) -> tuple[list[Run], str]:
+    runs = []
+    for domain, problem in (("cluttered_table", "cluttered-15"), ("find_the_can", "find-the-can")):
+        for seed in range(1, args.runs + 1):
+            runs.append(solve_once("solve", domain, problem, {}, seed, args.workers, "pc",
+                                   args.time_limit)[0])
+    lines = ["| problem | workers | runs | solved | median time_s | max time_s | median wall_s "
+             "| target | paper |", "|---|---|---|---|---|---|---|---|---|"]
+    for problem in ("cluttered-15", "find-the-can"):
+        rs = [r for r in runs if r.problem == problem]
+        solved = [r for r in rs if r.status == "solved"]
+        lines.append(
+            f"| {problem} | {args.workers} | {len(rs)} | {len(solved)} | "
+            f"{fmt(median([r.time_s for r in solved]))} | "
+            f"{fmt(max((r.time_s for r in solved), default=None))} | "
+            f"{fmt(median([r.wall_s for r in solved]))} | < {TARGET_SECONDS[problem]:g} s | "
+            f"{PAPER_SECONDS[problem]:g} s |")
+    return runs, "\n".join(lines)
+
+
+def section_order(args) -> tuple[list[Run], str]:
+    overrides = dict(kv.split("=", 1) for kv in args.order_set)
+    runs = []
+    for seed in range(1, args.runs + 1):
+        for order in ("pc", "random"):
+            runs.append(solve_once("order", "cluttered_table", args.order_problem, overrides,
+                                   seed, args.workers, order, args.time_limit)[0])
+    lines = [f"Problem {args.order_problem} {' '.join(args.order_set)}, {args.workers} workers; "
+             f"time until coverage first reaches {COVERAGE_FRACTION:.0%} of its final value.", "",
+             "| order | runs | solved | median t80 s | median time_s | median RTL paths refined |",
+             "|---|---|---|---|---|---|"]
+    medians = {}
+    for order in ("pc", "random"):
+        rs = [r for r in runs if r.order == order]
+        medians[order] = median([r.time_to(COVERAGE_FRACTION) for r in rs])
+        lines.append(f"| {order} | {len(rs)} | {sum(r.status == 'solved' for r in rs)} | "
+                     f"{fmt(medians[order])} | {fmt(median([r.time_s for r in rs]))} | "
+                     f"{fmt(median([r.refined_actions for r in rs]), 0)} |")
+    ratio = (medians["pc"] / medians["random"]
+             if medians["pc"] is not None and medians["random"] else None)
+    lines += ["", f"p/c t80 / random t80 = {fmt(ratio)} (target: at most {ORDER_TARGET})"]
+    return runs, "\n".join(lines)
+
+
+def path_jobs(solve: HPlan, copies: int) -> list[RefinementJob]:
+    """Every goal-ending RTL path of a solved policy, as jobs from the root, ``copies`` times
+    with different seeds."""
+    paths = []
+
+    def walk(node, steps):
+        if node.edge is None:
+            if node.kind == "goal" and steps:
+                paths.append(tuple(steps))
+            return
+        for outcome, child in node.edge.children:
+            walk(child, steps + [PathStep(node.edge.concretization.action, outcome.name)])
+
+    walk(solve.dag.root, [])
+    inst = solve.instance
+    jobs = []
+    for copy in range(copies):
+        for i, steps in enumerate(paths):
+            jobs.append(RefinementJob(
+                job_id=f"bench/{copy}/{i}", problem_key=inst.key, domain=inst.refiners,
+                scene=inst.scene, start=inst.start, steps=steps, seed=1000 * copy + i,
+                budget=Budget(8, 20.0, 1.0), params=dict(inst.refiner_params)))
+    return jobs
+
+
+def throughput(instance: ProblemInstance, jobs: list[RefinementJob], workers: int) -> dict:
+    """Refine ``jobs`` on ``workers`` local workers through the worker pool, keeping every worker
+    busy; refined actions per second of wall time (from the first submit, workers warmed up)."""
+    import zenoh
+
+    from common.transport import free_tcp_endpoint, session_config
+    from coordinator.local_workers import LocalWorkers
+    from coordinator.worker_pool import WorkerPool
+
+    endpoint = free_tcp_endpoint()
+    with zenoh.open(session_config(listen=[endpoint])) as session, \
+            WorkerPool(session) as pool, LocalWorkers(endpoint, workers):
+        deadline = time.perf_counter() + 30
+        while len(pool.workers()) < workers and time.perf_counter() < deadline:
+            pool.events(0.1)
+        # Warm up: every worker builds the world once, outside the measurement.
+        warm = [j for j in jobs[:workers]]
+        pending = {pool.submit(j) for j in warm}
+        while pending and time.perf_counter() < deadline:
+            for ev in pool.events(0.1):
+                if isinstance(ev, JobDone | JobLost):
+                    pending.discard(ev.worker_id)
+        queue = list(jobs)
+        done = actions = 0
+        started = time.perf_counter()
+        in_flight = 0
+        while queue or in_flight:
+            while queue and pool.idle_workers():
+                if pool.submit(queue[0]) is None:
+                    break
+                queue.pop(0)
+                in_flight += 1
+            for ev in pool.events(0.05):
+                if isinstance(ev, JobDone):
+                    in_flight -= 1
+                    done += 1
+                    actions += len(ev.result.concretizations) if ev.result.refined else 0
+                elif isinstance(ev, JobLost):
+                    in_flight -= 1
+        elapsed = time.perf_counter() - started
+    return {"workers": workers, "jobs": done, "refined_actions": actions, "seconds": elapsed,
+            "actions_per_s": actions / elapsed}
+
+
+def section_scaling(args) -> tuple[list[dict], str]:
+    overrides = dict(kv.split("=", 1) for kv in args.order_set)
+    base, solve = solve_once("scaling", "cluttered_table", args.order_problem, overrides, 1,
+                             args.workers, "pc", args.time_limit)
+    jobs = path_jobs(solve, copies=args.scaling_copies)
+    rows = []
+    for rep in range(args.runs):
+        for workers in (1, 2):
+            row = throughput(solve.instance, jobs, workers)
+            row["rep"] = rep
+            rows.append(row)
+            log.info("throughput x%d: %.2f actions/s", workers, row["actions_per_s"])
+    solves = []
+    for seed in range(1, args.runs + 1):
+        for workers in (1, 2):
+            solves.append(solve_once("scaling", "cluttered_table", args.order_problem, overrides,
+                                     seed, workers, "pc", args.time_limit)[0])
+    m = {w: median([r["actions_per_s"] for r in rows if r["workers"] == w]) for w in (1, 2)}
+    ratios = [b["actions_per_s"] / a["actions_per_s"]
+              for a, b in zip(rows[0::2], rows[1::2])]
+    t = {w: median([r.time_s for r in solves if r.workers == w]) for w in (1, 2)}
+    lines = [f"Batch: {len(jobs)} jobs ({len(jobs) // args.scaling_copies} RTL paths of "
+             f"{args.order_problem} seed 1, x{args.scaling_copies}), "
+             f"{sum(len(j.steps) for j in jobs)} actions.", "",
+             "| workers | median refined actions/s | median solve time_s |", "|---|---|---|",
+             f"| 1 | {fmt(m[1])} | {fmt(t[1])} |", f"| 2 | {fmt(m[2])} | {fmt(t[2])} |", "",
+             f"throughput 2 workers / 1 worker: median of paired ratios {fmt(median(ratios))} "
+             f"(ratio of medians {fmt(m[2] / m[1] if m[1] else None)}; target at least "
+             f"{SCALING_TARGET})",
+             f"solve time 1 worker / 2 workers: {fmt(t[1] / t[2] if t[2] else None)}"]
+    return rows + [r.__dict__ for r in solves] + [base.__dict__], "\n".join(lines)
+
+
+def plot(order_runs: list[Run], path: Path) -> bool:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("matplotlib not installed: no figure", file=sys.stderr)
+        return False
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for run in order_runs:
+        ts = [t for t, _ in run.timeline]
+        cs = [c for _, c in run.timeline]
+        ax.step(ts, cs, where="post", color="tab:blue" if run.order == "pc" else "tab:orange",
+                alpha=0.7, label=run.order)
+    handles, labels = ax.get_legend_handles_labels()
+    unique = dict(zip(labels, handles))
+    ax.legend(unique.values(), unique.keys())
+    ax.set_xlabel("seconds")
+    ax.set_ylabel("coverage")
+    ax.set_title("coverage over time, p/c vs random order")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    return True
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--time-limit", type=float, default=120.0)
+    parser.add_argument("--sections", default="solve,order,scaling")
+    parser.add_argument("--order-problem", default="cluttered-15-p0.9")
+    parser.add_argument("--order-set", nargs="*", default=["delicate_fraction=1.0"])
+    parser.add_argument("--scaling-copies", type=int, default=4)
+    parser.add_argument("--out-dir", type=Path, default=ROOT / "bench" / "results")
+    parser.add_argument("-v", "--verbose", action="store_true")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(asctime)s %(name)s: %(message)s")
+    sections = args.sections.split(",")
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+    report, data = [], {}
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                            text=True).stdout.strip()
+    meta = {"commit": commit, "python": platform.python_version(), "cpus": os.cpu_count(),
+            "runs": args.runs, "workers": args.workers, "date": time.strftime("%Y-%m-%d %H:%M")}
+    report.append(f"# stamp solve benchmark\n\ncommit {commit}, {meta['cpus']} cores, "
+                  f"{meta['date']}, {args.runs} runs per cell, medians.\n")
+    order_runs: list[Run] = []
+    for name, fn in (("solve", section_solve), ("order", section_order),
+                     ("scaling", section_scaling)):
+        if name not in sections:
+            continue
+        rows, table = fn(args)
+        if name == "order":
+            order_runs = rows
+        data[name] = [r.__dict__ if isinstance(r, Run) else r for r in rows]
+        report.append(f"## {name}\n\n{table}\n")
+        print(f"\n## {name}\n\n{table}", flush=True)
+    (args.out_dir / "solve.md").write_text("\n".join(report))
+    (args.out_dir / "solve.json").write_text(json.dumps({"meta": meta, **data}, indent=1))
+    if order_runs and plot(order_runs, args.out_dir / "solve.png"):
+        print(f"figure: {args.out_dir / 'solve.png'}")
+    print(f"results: {args.out_dir / 'solve.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
