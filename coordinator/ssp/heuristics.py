@@ -30,11 +30,15 @@ class RelaxedUnit:
 
 
 def relaxed_units_of(task: GroundTask) -> list[RelaxedUnit]:
-    """Every outcome branch of every action as a relaxed unit (compiles all effects)."""
+    """Every outcome branch of every action as a relaxed unit (compiles all effects).
+
+    A family of actions that differ only in effect-only parameters (see ``common.grounding``)
+    counts as one action adding the union of their adds: the same h-max, without the n^4 units of
+    rectangle-tireworld's teleport.
+    """
     units: dict[tuple[int, int], float] = {}
-    for action in task.actions:
-        pre = relaxed_positive(action.precondition)
-        effect = task.effect(action.index)
+    for precondition, effect in task.relaxed_actions():
+        pre = relaxed_positive(precondition)
         cost = certain_cost(effect) if task.uses_costs else 1.0
         for needs, add in relaxed_units(effect):
             key = (pre | needs, add)
@@ -57,7 +61,6 @@ class HMax:
         self.unsatisfiable = is_false(task.goal)  # e.g. a goal atom no action can make true
         costs = {u.cost for u in self.units}
         self.unit_cost = costs.pop() if len(costs) == 1 else None
-        self._layered = [(u.pre, u.add) for u in self.units]
         self._by_atom: dict[int, list[int]] = {}
         self._pre_counts = []
         for i, u in enumerate(self.units):
@@ -65,6 +68,17 @@ class HMax:
             for atom in pre:
                 self._by_atom.setdefault(atom, []).append(i)
             self._pre_counts.append(len(pre))
+        # For the layers: each unit under one atom of its precondition, the one fewest units need
+        # (rectangle-tireworld p15: a teleport needs (dead), as 3,600 others do, and (xpos x), as
+        # about 500 do); the adds of units that need nothing, in one mask.
+        self._anchored: dict[int, list[tuple[int, int]]] = {}
+        self._unconditional = 0
+        for u in self.units:
+            if u.pre:
+                anchor = min(bits(u.pre), key=lambda atom: len(self._by_atom[atom]))
+                self._anchored.setdefault(anchor, []).append((u.pre, u.add))
+            else:
+                self._unconditional |= u.add
 
     def steps(self, state: int) -> float:
         """h-max with every action costing 1: a lower bound on the number of actions to the goal."""
@@ -81,26 +95,39 @@ class HMax:
         return self._dijkstra(state)
 
     def _layers(self, state: int, cost: float) -> float:
+        """Layer k applies every unit whose precondition holds after layer k - 1. A unit is first
+        looked at when the atom it is filed under appears, then waits until it applies, so a layer
+        only looks at the units of its new atoms and the waiting ones (not at every unit)."""
         goal = self.goal
         reached = state
         if reached & goal == goal:
             return 0.0
-        pending = self._layered
+        anchored = self._anchored
+        new = reached | self._unconditional
+        waiting: list[tuple[int, int]] = []
+        fresh = state  # atoms whose units have not been looked at yet
         layer = 0
         while True:
             layer += 1
-            new = reached
-            rest = []
-            for unit in pending:
+            still = []
+            for unit in waiting:
                 if reached & unit[0] == unit[0]:
                     new |= unit[1]
                 else:
-                    rest.append(unit)
+                    still.append(unit)
+            while fresh:
+                low = fresh & -fresh
+                for unit in anchored.get(low.bit_length() - 1, ()):
+                    if reached & unit[0] == unit[0]:
+                        new |= unit[1]
+                    else:
+                        still.append(unit)
+                fresh ^= low
             if new & goal == goal:
                 return layer * cost
             if new == reached:
                 return INFINITY
-            reached, pending = new, rest
+            waiting, fresh, reached = still, new & ~reached, new
 
     def _dijkstra(self, state: int) -> float:
         goal = self.goal
