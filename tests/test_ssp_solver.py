@@ -177,3 +177,36 @@ def _finite_horizon_values(task, horizon):
         return best if best[0] > 1e-9 else (0.0, 0.0)
 
     return value(task.init, horizon)
+
+
+JUMPS = """
+(define (domain jumps)
+  (:requirements :typing :negative-preconditions :conditional-effects :probabilistic-effects
+                 :action-costs)
+  (:types cell colour)
+  (:predicates (at ?c - cell) (painted ?c - cell ?k - colour) (lit ?c - cell) (broken))
+  (:functions (total-cost) - number)
+  (:action jump :parameters (?from ?to - cell) :precondition (and (at ?from) (not (broken)))
+    :effect (and (not (at ?from)) (increase (total-cost) 2)
+                 (probabilistic 0.7 (at ?to) 0.2 (and (at ?to) (broken)))))
+  (:action scatter :parameters (?c - cell ?k - colour ?d - cell) :precondition (at ?c)
+    :effect (and (when (lit ?c) (painted ?c ?k)) (increase (total-cost) 1)
+                 (forall (?e - cell) (when (at ?e) (probabilistic 0.5 (lit ?d))))))
+  (:action mark :parameters (?c ?d - cell) :precondition (at ?c)
+    :effect (and (when (lit ?d) (lit ?c)) (increase (total-cost) 1))))
+(define (problem jumps-1) (:domain jumps) (:objects c1 c2 c3 - cell red blue - colour)
+  (:init (at c1)) (:goal (and (painted c3 blue) (not (broken)))))
+"""
+
+
+def test_values_beyond_a_collapsed_trap_keep_being_backed_up(write_pddl):
+    """At (at c1) every action but the jump is a self-loop or climbs a chain of singleton traps
+    (lit atoms only ever get added). The greedy action of a collapsed state may be a self-loop
+    while its value comes from an exit, so what lies past the exit must keep being backed up:
+    it once was not, and the solver never converged (P stuck near 0.9, cost growing)."""
+    task = ground(load([write_pddl("jumps.pddl", JUMPS)]))
+    result = solve(task, max_time=30)
+    probability, cost = reference_values(task)
+    assert (probability, cost) == (pytest.approx(0.7), pytest.approx(4.1))
+    assert result.goal_probability == pytest.approx(probability, abs=1e-6)
+    assert result.expected_cost == pytest.approx(cost, rel=1e-6)

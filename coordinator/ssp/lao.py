@@ -250,26 +250,36 @@ class LAOStar:
                     raise SolverTimeout("time budget used up while expanding")
                 continue
             stack.append((key, True))
-            if node.best >= 0:
-                for _, child in node.transitions[node.best][1]:
-                    if child not in visited:
-                        visited.add(child)
-                        stack.append((child, False))
+            for child in self._greedy_children(key, node):
+                if child not in visited:
+                    visited.add(child)
+                    stack.append((child, False))
         return tips, p_residual, c_residual, switched
+
+    def _greedy_children(self, key: Hashable, node: _Node) -> list[Hashable]:
+        """The successors a pass visits below an expanded node: those of its greedy action and,
+        for a member of a collapsed set, the set's other members and its best exit's successors.
+        A member's greedy action may stay inside the set (a self-loop, while the set's P is still
+        falling towards its best exit's), but the set's value comes from that exit, so what lies
+        beyond it must keep being backed up and expanded."""
+        children = [] if node.best < 0 else [c for _, c in node.transitions[node.best][1]]
+        group = self._collapsed.get(key)
+        if group is not None:
+            children += [m for m in group if m != key] + self._best_exit_successors(group)
+        return children
 
     def _has_tips(self, root: Hashable) -> bool:
         """Whether the greedy graph from ``root`` reaches a node not yet expanded."""
         stack = [root]
         seen = {root}
         while stack:
-            node = self.nodes[stack.pop()]
+            key = stack.pop()
+            node = self.nodes[key]
             if node.terminal:
                 continue
             if node.transitions is None:
                 return True
-            if node.best < 0:
-                continue
-            for _, child in node.transitions[node.best][1]:
+            for child in self._greedy_children(key, node):
                 if child not in seen:
                     seen.add(child)
                     stack.append(child)
