@@ -27,6 +27,20 @@ there is one; all three when the clutter cannot take the rest), the others are d
 clutter. Freeing a grasp of the target means moving one or two neighbours, so with two delicate
 ones there is a choice between clearing a heading blocked by delicate cans and one blocked by
 the sturdy one (see the package docstring).
+
+
+**Clear layouts** (:func:`generate_clear_layout`, fixed by ``(n_clear, n_cans, seed)``) have no
+target: ``n_clear`` delicate cans ``delicate1`` .. ``delicateK`` must all be taken off the table,
+so they stand where nothing is in their way: centres :data:`CLEAR_REACH` from the base, every
+two cans at least :data:`CLEAR_SPACING` apart (the fingers of any top grasp clear the
+neighbours), and all of them at least :data:`DROP_CLEARANCE` from the **drop zone**
+(:data:`DROP_LOW` .. :data:`DROP_HIGH`): the bin and, beside it on the table, the clear side
+area (:data:`CLEAR_SIDE_LOW` .. :data:`CLEAR_SIDE_HIGH`). The rest (``can1`` ..) are sturdy
+clutter anywhere else on the table under the same spacing. Cans set down in the side area or
+dropped in the bin go to fixed **slots** (:data:`CLEAR_SIDE_SLOTS`, :data:`BIN_SLOTS`, nine
+each, see ``domains.cluttered_table.refiners``): the bin takes six cans only when they are
+packed (random free poses jam it after four or five), and a box around the whole drop zone is
+a goal condition that holds on every branch, wherever a can went.
 """
 
 from __future__ import annotations
@@ -69,6 +83,44 @@ SIDE_HIGH = (0.52, 0.54)
 MAX_DRAWS = 200_000
 """Clutter positions drawn before a layout is given up (never reached up to 30 cans)."""
 
+MAX_CLEAR = 6
+"""Most delicate cans of a clear layout (the bin's slots take nine, six with room to spare)."""
+CLEAR_REACH = (0.42, 0.72)
+"""Range of the distance (m) from the robot's base to a can to clear's centre."""
+CLEAR_SPACING = 0.12
+"""Smallest distance (m) between two cans' centres in a clear layout: 6 cm of table between
+them, more than the open fingers of a top grasp reach past a can's surface (about 4 cm)."""
+CLEAR_CLUTTER_LOW = (0.33, -0.52)
+CLEAR_CLUTTER_HIGH = (0.85, 0.50)
+"""Bounds of the clutter cans' centres (x, y) in a clear layout."""
+CLEAR_CLUTTER_REACH = 0.85
+"""Largest distance (m) from the base to a clutter can's centre in a clear layout."""
+SLOT_SPACING = 0.065
+"""Distance (m) between neighbouring slots of the bin (5 mm between two cans' surfaces)."""
+BIN_SLOTS = tuple(
+    (round(BIN_CENTER[0] + i * SLOT_SPACING, 4), round(BIN_CENTER[1] + j * SLOT_SPACING, 4))
+    for i, j in ((-1, -1), (-1, 1), (1, -1), (1, 1), (-1, 0), (1, 0), (0, -1), (0, 1), (0, 0))
+)
+"""Can centres (x, y) in the bin a dropped can is put at, in the order they are tried (corners,
+then edges, then the middle, so that the first cans leave room for the next)."""
+CLEAR_SIDE_SLOTS = tuple(
+    (x, y) for x, y in ((0.42, -0.04), (0.42, -0.20), (0.58, -0.04), (0.58, -0.20),
+                        (0.42, -0.12), (0.58, -0.12), (0.50, -0.04), (0.50, -0.20),
+                        (0.50, -0.12))
+)
+"""Can centres (x, y) of the clear side area, 8 cm apart, in the order they are tried."""
+CLEAR_SIDE_LOW = (0.38, -0.24)
+CLEAR_SIDE_HIGH = (0.62, 0.0)
+"""The clear side area (x, y bounds of the surface; its free poses, if every slot fails, have
+their centres within 3.5 cm of these bounds), beside the bin's +y wall."""
+DROP_LOW = (0.37, -0.46, 0.0)
+DROP_HIGH = (0.63, 0.0, 0.15)
+"""The drop zone: every can centre in the clear side area or in the bin lies in this box."""
+DROP_CLEARANCE = 0.10
+"""Smallest distance (m, in x-y) from a can's centre to the drop zone in a clear layout."""
+LAYOUT_ATTEMPTS = 50
+"""Fresh starts of a clear layout before it is given up (the draws of one start may jam)."""
+
 
 class LayoutError(ValueError):
     """No layout with the requested number of cans fits on the table."""
@@ -78,23 +130,22 @@ class LayoutError(ValueError):
 class Layout:
     """Where the cans stand and which are delicate.
 
-    ``cans``: ``(name, x, y)`` of every can, the target first, then ``can1`` .. ``canN-1``;
-    ``neighbours``: the cans boxing the target in; ``delicate``: the cans a grasp may crush
-    (sorted by name).
+    ``cans``: ``(name, x, y)`` of every can: for a pick layout (:func:`generate_layout`) the
+    target first, then ``can1`` .. ``canN-1``; for a clear layout (:func:`generate_clear_layout`)
+    ``delicate1`` .. ``delicateK``, then ``can1`` ..; ``neighbours``: the cans boxing the target
+    in (none in a clear layout); ``delicate``: the cans a grasp may crush (sorted by name);
+    ``target``: the can to pick, ``None`` in a clear layout.
     """
 
     cans: tuple[tuple[str, float, float], ...]
     neighbours: tuple[str, ...]
     delicate: tuple[str, ...]
     seed: int
-
-    @property
-    def target(self) -> str:
-        return TARGET
+    target: str | None = TARGET
 
     @property
     def names(self) -> tuple[str, ...]:
-        """Every can's name, the target first."""
+        """Every can's name, in the order of :attr:`cans`."""
         return tuple(name for name, _, _ in self.cans)
 
     def position(self, name: str) -> tuple[float, float]:
@@ -179,3 +230,63 @@ def generate_layout(n_cans: int, delicate_fraction: float, seed: int) -> Layout:
         delicate=tuple(sorted(delicate, key=lambda n: int(n[3:]))),
         seed=seed,
     )
+
+
+def _drop_distance(x: float, y: float) -> float:
+    dx = max(DROP_LOW[0] - x, 0.0, x - DROP_HIGH[0])
+    dy = max(DROP_LOW[1] - y, 0.0, y - DROP_HIGH[1])
+    return math.hypot(dx, dy)
+
+
+def _scatter(rng: random.Random, count: int, placed: list[tuple[float, float]],
+             low: tuple[float, float], high: tuple[float, float],
+             reach: tuple[float, float]) -> list[tuple[float, float]] | None:
+    """``count`` centres uniform in ``low`` .. ``high`` at a distance from the base in
+    ``reach``, clear of the drop zone and :data:`CLEAR_SPACING` from ``placed`` and each other;
+    ``None`` if the draws of one start run out."""
+    found: list[tuple[float, float]] = []
+    for _ in range(MAX_DRAWS // LAYOUT_ATTEMPTS):
+        if len(found) == count:
+            break
+        x, y = rng.uniform(low[0], high[0]), rng.uniform(low[1], high[1])
+        if not reach[0] <= math.hypot(x, y) <= reach[1]:
+            continue
+        if _drop_distance(x, y) < DROP_CLEARANCE or _in_bin_keepout(x, y):
+            continue
+        if any(math.dist((x, y), q) < CLEAR_SPACING for q in placed + found):
+            continue
+        found.append((x, y))
+    return found if len(found) == count else None
+
+
+def generate_clear_layout(n_clear: int, n_cans: int, seed: int) -> Layout:
+    """The clear layout for ``n_clear`` delicate cans among ``n_cans`` and ``seed`` (see the
+    module docstring): ``delicate1`` .. first, then the clutter ``can1`` ...
+
+    :class:`LayoutError` if ``n_clear`` is not in 1..:data:`MAX_CLEAR`, ``n_cans`` is below it,
+    or the cans do not fit.
+    """
+    if not 1 <= n_clear <= MAX_CLEAR:
+        raise LayoutError(f"a clear layout has 1 to {MAX_CLEAR} delicate cans, not {n_clear}")
+    if n_cans < n_clear:
+        raise LayoutError(f"{n_cans} cans cannot include {n_clear} delicate ones")
+    rng = random.Random(seed)
+    for _ in range(LAYOUT_ATTEMPTS):
+        field = _scatter(rng, n_clear, [], (CLUTTER_LOW[0], 0.0), CLEAR_CLUTTER_HIGH,
+                         CLEAR_REACH)
+        if field is None:
+            continue
+        clutter = _scatter(rng, n_cans - n_clear, field, CLEAR_CLUTTER_LOW, CLEAR_CLUTTER_HIGH,
+                           (0.0, CLEAR_CLUTTER_REACH))
+        if clutter is None:
+            continue
+        delicate = tuple(f"delicate{k}" for k in range(1, n_clear + 1))
+        names = delicate + tuple(f"can{k}" for k in range(1, n_cans - n_clear + 1))
+        return Layout(
+            cans=tuple((n, round(x, 4), round(y, 4)) for n, (x, y) in zip(names, field + clutter)),
+            neighbours=(),
+            delicate=delicate,
+            seed=seed,
+            target=None,
+        )
+    raise LayoutError(f"{n_cans} cans ({n_clear} to clear) do not fit {CLEAR_SPACING} m apart")

@@ -4,16 +4,22 @@ Plain data and pure functions (no PyBullet): the coordinator builds a :class:`Mo
 ``domains.cluttered_table.build_instance``, the workers rebuild it from the refiners' parameters
 (:meth:`Model.from_plain`), and both sides compute the same outcome effects (:func:`outcomes`).
 
+Two tasks share the domain file: **pick** (hold the target; :meth:`Model.make`) and **clear**
+(take the cans :attr:`Model.clear` off the table, set aside or, when crushed, in the bin, and end
+with the hand empty; :meth:`Model.make_clear`). A place adds ``(cleared ?c)`` and a pick deletes
+it, so the clear goal ``(and (handempty) (cleared c) ...)`` is positive.
+
 Symbols (the refiners only care about argument roles, plus the grasp headings of
 :attr:`Model.sectors`):
 
 - every can ``c`` other than the target has one grasp ``grasp_c`` and one pick trajectory
   ``traj_pick_c`` (any grasp the pick refiner finds), and place trajectories ``traj_side_c``
   (to ``pose_side``) and ``traj_bin_c`` (to ``pose_bin``);
-- the target has one grasp and one pick trajectory per **heading sector**: ``grasp_target_0`` /
-  ``traj_pick_target_0`` stand for top grasps whose fingers close along a heading in
-  [0, 60) degrees (modulo 180), ``..._60`` for [60, 120), ``..._120`` for [120, 180). A
-  neighbour blocks the headings pointing at it, so each sector has its own obstructers;
+- the target (pick task only) has one grasp and one pick trajectory per **heading sector**:
+  ``grasp_target_0`` / ``traj_pick_target_0`` stand for top grasps whose fingers close along a
+  heading in [0, 60) degrees (modulo 180), ``..._60`` for [60, 120), ``..._120`` for
+  [120, 180). A neighbour blocks the headings pointing at it, so each sector has its own
+  obstructers;
 - poses ``pose_side`` (the side area) and ``pose_bin`` (the bin) are constants of the domain.
 """
 
@@ -62,16 +68,19 @@ def domain_pddl(crush_probability: float) -> str:
 class Model:
     """The objects of one instance and what they mean.
 
-    ``cans``: every can, the target first; ``delicate``: the cans a grasp may crush, with
-    ``crush_probability``; ``sectors``: ``(trajectory, low, high)`` for each pick trajectory of
-    the target, the range of finger-closing headings (degrees, modulo 180) it stands for.
+    ``target``: the can to hold (pick task), ``None`` in the clear task; ``cans``: every can,
+    the target first; ``delicate``: the cans a grasp may crush, with ``crush_probability``;
+    ``sectors``: ``(trajectory, low, high)`` for each pick trajectory of the target, the range of
+    finger-closing headings (degrees, modulo 180) it stands for (none without a target);
+    ``clear``: the cans the clear task takes off the table (empty in the pick task).
     """
 
-    target: str
+    target: str | None
     cans: tuple[str, ...]
     delicate: tuple[str, ...]
     crush_probability: float
     sectors: tuple[tuple[str, float, float], ...]
+    clear: tuple[str, ...] = ()
 
     @classmethod
     def make(cls, target: str, cans: Sequence[str], delicate: Sequence[str],
@@ -82,6 +91,24 @@ class Model:
             for lo in range(0, 180, SECTOR_WIDTH)
         )
         return cls(target, tuple(cans), tuple(delicate), crush_probability, sectors)
+
+    @classmethod
+    def make_clear(cls, clear: Sequence[str], cans: Sequence[str], delicate: Sequence[str],
+                   crush_probability: float) -> Model:
+        """The clear task's model: no target, every can with one pick trajectory."""
+        return cls(None, tuple(cans), tuple(delicate), crush_probability, (), tuple(clear))
+
+    @property
+    def bystanders(self) -> tuple[str, ...]:
+        """The clear task's other cans: picked only to get them out of a trajectory's way."""
+        return tuple(c for c in self.cans if self.clear and c not in self.clear)
+
+    @property
+    def goal_atoms(self) -> tuple[str, ...]:
+        """The PPDDL goal as a conjunction of positive ground atoms."""
+        if self.target is not None:
+            return (f"(holding {self.target})",)
+        return ("(handempty)",) + tuple(f"(cleared {c})" for c in self.clear)
 
     @property
     def others(self) -> tuple[str, ...]:
@@ -120,25 +147,32 @@ class Model:
             "delicate": list(self.delicate),
             "crush_probability": self.crush_probability,
             "sectors": [[t, lo, hi] for t, lo, hi in self.sectors],
+            "clear": list(self.clear),
         }
 
     @classmethod
     def from_plain(cls, data: Mapping[str, Any]) -> Model:
+        target = data["target"]
         return cls(
-            str(data["target"]),
+            None if target is None else str(target),
             tuple(data["cans"]),
             tuple(data["delicate"]),
             float(data["crush_probability"]),
             tuple((str(t), float(lo), float(hi)) for t, lo, hi in data["sectors"]),
+            tuple(data.get("clear", ())),
         )
 
 
 def problem_pddl(model: Model, name: str) -> str:
-    """The PPDDL problem of an instance: every can on the table, the hand empty, hold the target."""
+    """The PPDDL problem of an instance: every can on the table, the hand empty; the goal
+    :attr:`Model.goal_atoms`."""
     grasps = [g for c in model.cans for g, _ in model.picks(c)]
     init = ["(handempty)"]
     init += [f"(ontable {c})" for c in model.cans]
     init += [f"(delicate {c})" for c in model.delicate]
+    init += [f"(to-clear {c})" for c in model.clear]
+    init += [f"(after {c} {o})" for o, c in zip(model.clear, model.clear[1:])]
+    init += [f"(bystander {c})" for c in model.bystanders]
     for c in model.cans:
         for g, t in model.picks(c):
             init += [f"(grasp-of {g} {c})", f"(pick-traj {t} {g})"]
@@ -150,6 +184,8 @@ def problem_pddl(model: Model, name: str) -> str:
         lines = [" ".join(words[i:i + per_line]) for i in range(0, len(words), per_line)]
         return "\n            ".join(lines)
 
+    atoms = model.goal_atoms
+    goal = atoms[0] if len(atoms) == 1 else f"(and {block(atoms, 4)})"
     return (
         f"(define (problem {name})\n"
         f"  (:domain cluttered-table)\n"
@@ -157,7 +193,7 @@ def problem_pddl(model: Model, name: str) -> str:
         f"            {block(grasps)} - grasp\n"
         f"            {block(model.trajectories)} - traj)\n"
         f"  (:init {block(init, 4)})\n"
-        f"  (:goal (holding {model.target}))\n"
+        f"  (:goal {goal})\n"
         f"  (:metric minimize (total-cost)))\n"
     )
 
@@ -166,14 +202,17 @@ def outcomes(model: Model, action: ActionRef) -> tuple[GroundOutcome, ...]:
     """The named outcomes of a ground ``pick`` or ``place``, as the refiners name them, with the
     effects of the PPDDL (see ``domains.registry``'s contract).
 
-    - ``pick(c, g, t)``: ``ok`` holds ``c`` (no longer on the table); a delicate ``c`` also has
-      ``crushed`` (probability ``crush_probability``), which adds ``(crushed c)``;
+    - ``pick(c, g, t)``: ``ok`` holds ``c`` (no longer on the table, no longer cleared); a
+      delicate ``c`` also has ``crushed`` (probability ``crush_probability``), which adds
+      ``(crushed c)``;
     - ``place(c, p, t)``: ``ok`` empties the hand, puts ``c`` on the table (``pose_side``) or in
-      the bin (``pose_bin``) and deletes every ``(obstructs t' c)``.
+      the bin (``pose_bin``), deletes every ``(obstructs t' c)`` and, for a can to clear, adds
+      ``(cleared c)``.
     """
     if action.schema == "pick":
         can = PICK.bind(action)["can"]
-        ok = Effect(add=(f"(holding {can})",), delete=("(handempty)", f"(ontable {can})"))
+        ok = Effect(add=(f"(holding {can})",),
+                    delete=("(handempty)", f"(ontable {can})", f"(cleared {can})"))
         if can not in model.delicate:
             return (GroundOutcome("ok", 1.0, ok),)
         p = model.crush_probability
@@ -183,7 +222,8 @@ def outcomes(model: Model, action: ActionRef) -> tuple[GroundOutcome, ...]:
         role = PLACE.bind(action)
         can = role["can"]
         where = f"(in-bin {can})" if role["pose"] == BIN else f"(ontable {can})"
-        cleared = tuple(f"(obstructs {t} {can})" for t in model.trajectories)
-        placed = Effect(add=("(handempty)", where), delete=(f"(holding {can})",) + cleared)
+        freed = tuple(f"(obstructs {t} {can})" for t in model.trajectories)
+        done = (f"(cleared {can})",) if can in model.clear else ()
+        placed = Effect(add=("(handempty)", where) + done, delete=(f"(holding {can})",) + freed)
         return (GroundOutcome("ok", 1.0, placed),)
     raise ValueError(f"the cluttered-table domain has no action {action.schema!r}")

@@ -12,30 +12,50 @@
   records the PPDDL's changes. ``place``: ``pose_side`` is the side area, ``pose_bin`` the bin,
   through ``PickPlaceParams.pose_regions``.
 
+**Slots** (the clear task): when ``params["slots"]`` lists can centres for a pose symbol, a place
+at that pose tries the free slots in their order, :data:`SLOT_CANDIDATES` candidates each (the
+place refiner of ``workers.pick_place`` on a region that leaves the centre
+:data:`SLOT_JITTER` of play; its random yaw turns the fingers, so a candidate whose fingers hit
+a neighbour is followed by one that misses it), then free poses anywhere in the pose's region.
+A slot is free when no can's centre is within :data:`SLOT_FREE_DISTANCE` of it, so an occupied
+slot is never tried (and never names its occupant as an obstruction). Packed slots are what let
+the bin take six cans; random free poses jam it after four or five.
+
 ``params`` is ``PickPlaceParams.to_plain()`` plus ``"model"``: the instance's
-:class:`~domains.cluttered_table.model.Model` as plain data.
+:class:`~domains.cluttered_table.model.Model` as plain data, and optionally ``"slots"``:
+``{pose symbol: [[x, y], ...]}``.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import random
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import replace
 from functools import partial
 from typing import Any
 
-from common.concrete_state import Pose
-from common.pick_place import PICK
+from common.concrete_state import ConcreteState, Pose
+from common.pick_place import CAN_RADIUS, PICK, PLACE, PickPlaceParams, Region
 from common.refinement import ActionRef
 from common.scene import Cylinder
 from domains.cluttered_table.model import Model, outcomes
 from workers import pick_place as pp
-from workers.refiner import ActionRefiner
+from workers.refiner import ActionRefiner, Candidate, RefineContext
 from workers.world import World
 
 SECTOR_STRATA = 4
 """The first grasps of a sector pick are one per equal slice of the sector (jittered), then the
 headings are uniform in the sector."""
+SLOT_JITTER = 0.001
+"""Metres a can's centre may be off its slot's (in x and in y)."""
+SLOT_CANDIDATES = 2
+"""Candidates drawn from one free slot before the next free slot is tried."""
+SLOT_FREE_DISTANCE = 2 * CAN_RADIUS + 2 * SLOT_JITTER + 0.001
+"""A slot is free when every free can's centre is at least this far from it (x-y)."""
+PLACEMENT_MARGIN = 0.005
+"""What ``workers.pick_place.placement_samples`` adds to a can's radius to shrink a region."""
 
 
 def sector_grasps(can: Pose, cylinder: Cylinder, sector: tuple[float, float],
@@ -69,4 +89,55 @@ def make_refiners(world: World, params: Mapping[str, Any]) -> dict[str, ActionRe
             return pp.default_grasps(action, can, cylinder, robot_xy, rng)
         return sector_grasps(can, cylinder, sector, rng)
 
-    return pp.make_refiners(world, params, outcomes=partial(outcomes, model), grasps=grasps)
+    library = pp.make_refiners(world, params, outcomes=partial(outcomes, model), grasps=grasps)
+    slots = {pose: tuple((float(x), float(y)) for x, y in xys)
+             for pose, xys in params.get("slots", {}).items()}
+    if not slots:
+        return library
+    base = PickPlaceParams.from_plain(params)
+    slot_places: dict[tuple[str, int], ActionRefiner] = {}
+
+    def slot_place(pose: str, index: int) -> ActionRefiner:
+        """The place refiner whose ``pose`` region is slot ``index`` of that pose."""
+        if (pose, index) not in slot_places:
+            variant = slot_params(base, pose, index, slots[pose][index])
+            slot_places[pose, index] = pp.make_refiners(
+                world, variant.to_plain(), outcomes=partial(outcomes, model), grasps=grasps
+            )["place"]
+        return slot_places[pose, index]
+
+    fallback = library["place"]
+
+    def place(state: ConcreteState, action: ActionRef,
+              ctx: RefineContext) -> Iterator[Candidate]:
+        pose = PLACE.bind(action)["pose"]
+        for index in free_slots(state, slots.get(pose, ())):
+            slot_ctx = replace(ctx, seed=(ctx.seed * 1_000_003 + index + 1) % 2**31)
+            yield from itertools.islice(
+                slot_place(pose, index).generate(state, action, slot_ctx), SLOT_CANDIDATES)
+            if ctx.expired():
+                return
+        yield from fallback.generate(state, action, ctx)
+
+    return dict(library) | {"place": replace(fallback, generate=place)}
+
+
+def slot_params(base: PickPlaceParams, pose: str, index: int,
+                slot: tuple[float, float]) -> PickPlaceParams:
+    """``base`` with pose symbol ``pose`` meaning a region whose free poses are at ``slot``
+    (within :data:`SLOT_JITTER`), on the surface of the region ``pose`` meant."""
+    surface = base.region_for_pose(pose)
+    half = CAN_RADIUS + PLACEMENT_MARGIN + SLOT_JITTER
+    x, y = slot
+    region = Region(f"{surface.name}_slot{index}", (x - half, y - half), (x + half, y + half),
+                    surface.z)
+    return replace(base, regions=base.regions + (region,),
+                   pose_regions=tuple(kv for kv in base.pose_regions if kv[0] != pose)
+                   + ((pose, region.name),))
+
+
+def free_slots(state: ConcreteState, slots: Sequence[tuple[float, float]]) -> list[int]:
+    """Indices of the slots no free can stands on (see :data:`SLOT_FREE_DISTANCE`), in order."""
+    centres = [pose.position[:2] for _, pose in state.objects]
+    return [i for i, slot in enumerate(slots)
+            if all(math.dist(slot, c) >= SLOT_FREE_DISTANCE for c in centres)]

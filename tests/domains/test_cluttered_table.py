@@ -1,8 +1,10 @@
 """The cluttered-table domain: registry entry, layouts, abstract model, and real refinement.
 
-The geometric tests use real PyBullet worlds and OMPL motions (no mocks); the last one walks the
+The geometric tests use real PyBullet worlds and OMPL motions (no mocks); one walks the
 coordinator's loop by hand on cluttered-15 seed 1: refine, add the failure facts, replan, until
-the policy's ``ok`` path is refined, then refine the path of the crushed branch as well.
+the policy's ``ok`` path is refined, then refine the path of the crushed branch as well. The
+clear task (``clear-delicate-K``) has its own section at the end, with an end-to-end solve and
+validation of clear-delicate-4 with real workers.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from common.ppddl import load_texts
 from common.refinement import ActionRef, Budget, PathStep, RefinementJob
 from coordinator.ssp.lao import LAOStar
 from domains.cluttered_table import DOMAIN, layout, model
-from domains.registry import DomainError, get_domain, parse_overrides
+from domains.registry import DomainError, get_domain, parse_overrides, problem_key
 
 BUDGET = Budget(samples_per_action=8, max_time=20.0, motion_time=1.0)
 """The coordinator's default job budget."""
@@ -66,8 +68,9 @@ def test_domain_is_found_through_the_registry():
     names = [p.name for p in domain.problems]
     assert names[0] == "cluttered-15"
     assert {"cluttered-15", "cluttered-20", "cluttered-25", "cluttered-15-p0.9"} <= set(names)
+    assert {f"clear-delicate-{k}{s}" for k in (4, 5, 6) for s in ("", "-p0.5")} <= set(names)
     assert [p.name for p in domain.parameters] == ["n_cans", "crush_probability",
-                                                  "delicate_fraction"]
+                                                  "delicate_fraction", "task", "n_clear"]
 
 
 @pytest.mark.parametrize("problem, n, p", [("cluttered-15", 15, 0.5), ("cluttered-20", 20, 0.5),
@@ -367,3 +370,245 @@ def test_cluttered_15_is_refined_after_the_obstructions_are_discovered(cache, re
         x, y, _ = leaf.object_pose(can).position
         assert abs(x - BIN_CENTER[0]) <= BIN_INNER_HALF and abs(y - BIN_CENTER[1]) <= BIN_INNER_HALF
         assert leaf.flag(f"crushed:{can}") is True
+
+
+# -- the clear task -------------------------------------------------------------------------------
+
+
+def _clear_path(m, follow):
+    """The policy's RTL path from the root of ``m`` (an ``AbstractModel``) as steps, following
+    ``follow(action, named outcomes)`` at each step, with the leaf state."""
+    plan = m.solve(m.init, None)
+    state, steps = m.init, []
+    while (a := plan.action_for(state, None)) is not None:
+        outcomes = {o.name: o for o in m.outcomes(state, a)}
+        name = follow(m.action_ref(a), outcomes)
+        steps.append(PathStep(m.action_ref(a), name))
+        state = outcomes[name].successor
+    return steps, state
+
+
+def _all(name):
+    return lambda action, outcomes: name if name in outcomes else "ok"
+
+
+@pytest.mark.parametrize("problem, k, p", [("clear-delicate-4", 4, 0.9),
+                                           ("clear-delicate-5", 5, 0.9),
+                                           ("clear-delicate-6-p0.5", 6, 0.5)])
+def test_clear_problems_resolve_to_their_parameters(problem, k, p):
+    name, params = DOMAIN.resolve_params(problem)
+    assert name == problem and params["task"] == "clear" and params["n_clear"] == k
+    assert params["crush_probability"] == p and params["n_cans"] == k + 2
+    instance = DOMAIN.build(problem, seed=3)
+    assert instance.name == problem
+    assert instance.key == DOMAIN.build(problem, seed=3).key != DOMAIN.build(problem, seed=4).key
+    cans = [f"delicate{i}" for i in range(1, k + 1)]
+    assert list(instance.scene.movable_names) == cans + ["can1", "can2"]
+    assert instance.refiner_params["delicate"] == cans
+    assert dict(instance.domain_sizes) == {"pick": 12, "place": 10}
+    assert instance.goal.atoms == ("(handempty)",) + tuple(f"(cleared {c})" for c in cans)
+    (empty, *boxes) = instance.goal.conditions
+    assert empty.type == "hand_empty"
+    assert [(b.type, b.object, b.low, b.high) for b in boxes] == [
+        ("in_region", c, layout.DROP_LOW, layout.DROP_HIGH) for c in cans]
+    assert set(instance.refiner_params["slots"]) == {"pose_side", "pose_bin"}
+
+
+def test_pick_instances_keep_their_keys():
+    """The clear task's parameters are not part of a pick instance's key."""
+    instance = DOMAIN.build("cluttered-15", seed=1)
+    old = {"n_cans": 15, "crush_probability": 0.5, "delicate_fraction": 0.3}
+    assert instance.key == problem_key("cluttered_table", "cluttered-15", old, 1)
+
+
+@pytest.mark.parametrize("problem, setting, parameter", [
+    ("clear-delicate-5", "n_clear=7", "n_clear"),
+    ("clear-delicate-5", "n_clear=0", "n_clear"),
+    ("clear-delicate-5", "n_cans=4", "n_cans"),
+    ("clear-delicate-5", "task=sort", "task"),
+])
+def test_bad_clear_values_name_the_parameter(problem, setting, parameter):
+    with pytest.raises(DomainError, match=parameter):
+        DOMAIN.build(problem, parse_overrides([setting]))
+
+
+@settings(max_examples=60, deadline=None)
+@given(k=st.integers(1, layout.MAX_CLEAR), extra=st.integers(0, 4), seed=st.integers(0, 10**6))
+def test_clear_layouts_are_deterministic_and_leave_every_can_free(k, extra, seed):
+    lay = layout.generate_clear_layout(k, k + extra, seed)
+    assert lay == layout.generate_clear_layout(k, k + extra, seed)
+    assert lay.target is None and lay.neighbours == ()
+    assert lay.delicate == tuple(f"delicate{i}" for i in range(1, k + 1))
+    assert lay.names == lay.delicate + tuple(f"can{i}" for i in range(1, extra + 1))
+    # No can within another's reach of a grasp, far beyond the pick layouts' cluster gaps.
+    for (_, x, y), (_, u, v) in itertools.combinations(lay.cans, 2):
+        assert math.dist((x, y), (u, v)) >= layout.CLEAR_SPACING - 1e-3
+        assert math.dist((x, y), (u, v)) > 2 * CAN_RADIUS + layout.CLUSTER_GAP[1]
+    low, high = layout.DROP_LOW, layout.DROP_HIGH
+    for name, x, y in lay.cans:
+        assert 0.3 <= x <= 0.9 and -0.55 <= y <= 0.55  # on the table
+        gap = math.hypot(max(low[0] - x, 0, x - high[0]), max(low[1] - y, 0, y - high[1]))
+        assert gap >= layout.DROP_CLEARANCE - 1e-3  # clear of the side area and the bin
+        if name in lay.delicate:
+            assert layout.CLEAR_REACH[0] - 1e-3 <= math.hypot(x, y) <= layout.CLEAR_REACH[1] + 1e-3
+
+
+def test_clear_layouts_differ_by_seed_and_reject_too_many_cans():
+    assert layout.generate_clear_layout(5, 7, 1) != layout.generate_clear_layout(5, 7, 2)
+    with pytest.raises(layout.LayoutError):
+        layout.generate_clear_layout(layout.MAX_CLEAR + 1, 9, 1)
+    with pytest.raises(layout.LayoutError):
+        layout.generate_clear_layout(5, 30, 1)
+
+
+def test_slots_hold_cans_apart_inside_the_drop_zone():
+    bin_low = (BIN_CENTER[0] - BIN_INNER_HALF, BIN_CENTER[1] - BIN_INNER_HALF)
+    for slots in (layout.BIN_SLOTS, layout.CLEAR_SIDE_SLOTS):
+        assert len(slots) == 9
+        for a, b in itertools.combinations(slots, 2):
+            assert math.dist(a, b) >= 2 * CAN_RADIUS + 0.004
+        for x, y in slots:
+            assert layout.DROP_LOW[0] <= x <= layout.DROP_HIGH[0]
+            assert layout.DROP_LOW[1] <= y <= layout.DROP_HIGH[1]
+    for x, y in layout.BIN_SLOTS:  # inside the bin's walls
+        assert bin_low[0] + CAN_RADIUS < x < bin_low[0] + 2 * BIN_INNER_HALF - CAN_RADIUS
+        assert bin_low[1] + CAN_RADIUS < y < bin_low[1] + 2 * BIN_INNER_HALF - CAN_RADIUS
+    for x, y in layout.CLEAR_SIDE_SLOTS:  # in the side area, clear of the bin's outer wall
+        assert layout.CLEAR_SIDE_LOW[0] + CAN_RADIUS < x < layout.CLEAR_SIDE_HIGH[0] - CAN_RADIUS
+        assert layout.CLEAR_SIDE_LOW[1] + CAN_RADIUS < y < layout.CLEAR_SIDE_HIGH[1] - CAN_RADIUS
+        assert y - CAN_RADIUS > BIN_CENTER[1] + BIN_INNER_HALF + 0.01
+
+
+def test_clear_ppddl_grounds_with_a_positive_goal_and_a_fixed_order():
+    instance = DOMAIN.build("clear-delicate-5", seed=1)
+    assert "(probabilistic 0.9 (crushed ?c))" in instance.domain_pddl
+    task = _task(instance)
+    goal = task.state_from_atoms(list(instance.goal.atoms))
+    assert task.is_goal(goal) and not task.is_goal(task.init)
+    assert task.uses_costs
+    picks = {task.actions[a].args[0] for a in task.applicable(task.init)}
+    assert picks == {"delicate1"}  # the order; the bystanders obstruct nothing
+    fact = "(obstructs traj_pick_delicate1 can2)"
+    picks = {task.actions[a].args[0] for a in task.applicable(task.with_facts(task.init, [fact]))}
+    assert picks == {"can2"}
+
+
+def test_pick_instances_have_no_clear_fluents():
+    task = _task(DOMAIN.build("cluttered-15", seed=1))
+    assert not [a for a in task.atom_index if a[0] == "cleared"]
+
+
+@pytest.mark.parametrize("problem, k, p", [("clear-delicate-4", 4, 0.9),
+                                           ("clear-delicate-5", 5, 0.9),
+                                           ("clear-delicate-6", 6, 0.9),
+                                           ("clear-delicate-5-p0.5", 5, 0.5)])
+def test_clear_policy_has_goal_probability_one_and_two_to_the_k_paths(problem, k, p):
+    from coordinator.abstract_model import AbstractModel
+    from coordinator.plan_eval import PlanEvaluator
+
+    instance = DOMAIN.build(problem, seed=1)
+    m = AbstractModel(instance)
+    started = time.perf_counter()
+    plan = m.solve(m.init, None)
+    assert time.perf_counter() - started < 2.0  # no search over the orders of the cans
+    evaluation = PlanEvaluator(m, plan).evaluate(m.init, None, 64)
+    assert evaluation.goal_probability == pytest.approx(1.0)
+    assert evaluation.paths == 2 ** k
+    result = LAOStar(m.task).solve(m.init)
+    assert result.expected_cost == pytest.approx(k * (2 + 2 * p))  # pick, then side 1 or bin 3
+    assert len(plan.policy) == 3 * (2 ** k - 1)  # a pick and two places per branching
+    for follow, pose in ((_all("crushed"), "pose_bin"), (_all("ok"), "pose_side")):
+        steps, leaf = _clear_path(m, follow)
+        assert m.task.is_goal(leaf) and len(steps) == 2 * k
+        assert [s.action.args[0] for s in steps[::2]] == [f"delicate{i}" for i in range(1, k + 1)]
+        assert {s.action.args[1] for s in steps[1::2]} == {pose}
+
+
+@settings(max_examples=25, deadline=None)
+@given(k=st.integers(1, layout.MAX_CLEAR), extra=st.integers(0, 3),
+       p=st.sampled_from([0.1, 0.5, 0.9, 0.37]), seed=st.integers(0, 10**6), data=st.data())
+def test_clear_outcomes_match_the_ppddl_in_every_state_the_policy_reaches(k, extra, p, seed,
+                                                                          data):
+    instance = DOMAIN.build_instance({"task": "clear", "n_clear": k, "n_cans": k + extra,
+                                      "crush_probability": p}, seed)
+    task = _task(instance)
+    m = model.Model.from_plain(instance.refiner_params["model"])
+    solver = LAOStar(task)
+    assert solver.solve(task.init).goal_probability == pytest.approx(1.0)
+    # Failure facts a refinement could report: a bystander in a can's way (it becomes movable),
+    # then a few more at random.
+    starts = [task.init]
+    if extra:
+        bystander = data.draw(st.sampled_from(m.bystanders))
+        traj = data.draw(st.sampled_from([t for _, t in m.picks(data.draw(
+            st.sampled_from(m.clear)))]))
+        starts.append(task.with_facts(task.init, [f"(obstructs {traj} {bystander})"]))
+        assert solver.solve(starts[-1]).goal_probability == pytest.approx(1.0)
+    pairs = [(t, c) for t in m.trajectories for c in m.cans]
+    extra_facts = [f"(obstructs {t} {c})"
+                   for t, c in data.draw(st.lists(st.sampled_from(pairs), max_size=4,
+                                                  unique=True))]
+    starts.append(task.with_facts(starts[-1], extra_facts))
+    for start in starts:
+        for state in _policy_states(task, solver, start):
+            for action in task.applicable(state):
+                match_outcomes(task, state, action, instance.outcomes(_ref(task, action)))
+
+
+def test_free_slots_skip_occupied_ones_and_slot_params_pin_the_pose():
+    from common.concrete_state import ConcreteState, Pose
+    from common.pick_place import PickPlaceParams
+    from domains.cluttered_table.refiners import SLOT_JITTER, free_slots, slot_params
+
+    slots = layout.BIN_SLOTS
+    near = (slots[1][0] - 0.03, slots[1][1])  # overlaps slot 1 (a corner), no other slot
+    state = ConcreteState.make(DOMAIN.build("clear-delicate-4").start.robot,
+                               {"a": Pose((*slots[0], 0.07)), "b": Pose((*near, 0.07))})
+    assert free_slots(state, slots) == [i for i in range(len(slots)) if i not in (0, 1)]
+    base = PickPlaceParams.from_plain(DOMAIN.build("clear-delicate-4").refiner_params)
+    pinned = slot_params(base, "pose_bin", 4, slots[4])
+    region = pinned.region_for_pose("pose_bin")
+    margin = CAN_RADIUS + 0.005  # what the placement sampler keeps from a region's edges
+    assert region.z == base.region_for_pose("pose_bin").z
+    assert region.low[0] + margin == pytest.approx(slots[4][0] - SLOT_JITTER)
+    assert region.high[1] - margin == pytest.approx(slots[4][1] + SLOT_JITTER)
+    assert pinned.region_for_pose("pose_side") == base.region_for_pose("pose_side")
+
+
+@pytest.mark.parametrize("follow, pose", [("crushed", "pose_bin"), ("ok", "pose_side")])
+def test_six_cans_are_refined_into_the_bin_or_the_side_area(cache, follow, pose):
+    from coordinator.abstract_model import AbstractModel
+    from workers.refine_path import refine_path
+
+    instance = DOMAIN.build("clear-delicate-6", seed=1)
+    steps, _ = _clear_path(AbstractModel(instance), _all(follow))
+    result = refine_path(_job(instance, instance.start, steps, f"clear-{follow}", 1), cache)
+    assert result.refined, result.failure
+    leaf = result.concretizations[-1].outcome("ok").state
+    assert all(c.holds(leaf) for c in instance.goal.conditions)
+    slots = layout.BIN_SLOTS if pose == "pose_bin" else layout.CLEAR_SIDE_SLOTS
+    for can in instance.refiner_params["delicate"]:
+        xy = leaf.object_pose(can).position[:2]
+        assert min(math.dist(xy, slot) for slot in slots) < 0.005
+        assert leaf.flag(f"crushed:{can}") is (True if follow == "crushed" else None)
+
+
+@pytest.mark.slow
+def test_clear_delicate_4_is_solved_and_validated_end_to_end(tmp_path):
+    from common.policy_file import read_policy, write_policy
+    from coordinator.hplan import SolveOptions
+    from coordinator.policy_export import policy_file
+    from coordinator.solve_command import run_solve
+    from workers.validate import validate_policy
+
+    instance = DOMAIN.build("clear-delicate-4", seed=1)
+    summary, solve = run_solve(instance, SolveOptions(seed=1, time_limit=60), workers=2)
+    assert summary["status"] == "solved", summary
+    assert summary["coverage"] == pytest.approx(1.0)
+    assert summary["refined_paths"] == summary["total_paths"] == 16
+    assert summary["time_s"] < 30
+    path = tmp_path / "clear-delicate-4.json"
+    write_policy(policy_file(solve), path)
+    report = validate_policy(read_policy(path))
+    assert report.valid, report.errors
+    assert report.covered_probability == pytest.approx(1.0) and report.paths_checked == 16
