@@ -10,16 +10,18 @@ joining it, real PyBullet and OMPL. Sections (``--sections``, default all):
   the coordinator has its session and the workers are starting); ``wall_s`` adds process
   start-up.
 - **order**: the same problem and seed solved with ``--order pc`` and ``--order random``, one
-  after the other for each seed; the time at which coverage first reaches 80% of its final
-  value, median per order, and the ratio of the medians (target: at most 0.3). The problem
-  (``--order-problem``, default cluttered-15-p0.9 with every non-target can delicate) is one
-  whose policy tree branches on several crushes, so paths differ in probability.
+  after the other for each seed; t80, the time at which coverage first reaches 80% of its final
+  value, median per order; the ratio of the medians (target: at most 0.3), and also p/c's t80
+  against random's whole solve time and against its own (the paper's "80% within about 30% of
+  the total time"). The problem (``--order-problem``, default clear-delicate-6: six delicate
+  cans cleared off the table, 64 RTL paths of probability 0.9^a 0.1^b) is one whose paths differ
+  in probability; on the pick-a-target problems the tree has two to four paths and the serial
+  discovery of obstructions dominates, so the order hardly matters there.
 - **scaling**: refinement throughput (refined actions per second) with 1 and with 2 workers on
-  the same batch of jobs (every RTL path of a solved policy, refined again from the root with
-  fresh seeds), submitted through the coordinator's worker pool so that workers never wait for
-  work; 1- and 2-worker runs alternate; median ratio (target: at least 1.8). The solve times
-  with 1 and 2 workers are reported as well: they also contain the serial part of a solve
-  (each discovered obstruction must be replanned before the next job exists).
+  the same batch of jobs (RTL paths of a solved policy, refined again from the root with fresh
+  seeds), submitted through the coordinator's worker pool so that workers never wait for work;
+  1- and 2-worker runs alternate; median ratio (target: at least 1.8). The solve times with 1
+  and 2 workers on the same problem are reported as well.
 
 Output: the tables on stdout, ``bench/results/solve.md``, ``solve.json`` (every run) and
 ``solve.png`` (coverage over time for both orders, with matplotlib).
@@ -157,13 +159,16 @@ def section_order(args) -> tuple[list[Run], str]:
                      f"{fmt(median([r.refined_actions for r in rs]), 0)} |")
     ratio = (medians["pc"] / medians["random"]
              if medians["pc"] is not None and medians["random"] else None)
-    lines += ["", f"p/c t80 / random t80 = {fmt(ratio)} (target: at most {ORDER_TARGET})"]
+    total = {o: median([r.time_s for r in runs if r.order == o]) for o in ("pc", "random")}
+    lines += ["", f"p/c t80 / random t80 = {fmt(ratio)} (target: at most {ORDER_TARGET})",
+              f"p/c t80 / random total time = {fmt(medians['pc'] / total['random'])}; "
+              f"p/c t80 / p/c total time = {fmt(medians['pc'] / total['pc'])}"]
     return runs, "\n".join(lines)
 
 
-def path_jobs(solve: HPlan, copies: int) -> list[RefinementJob]:
-    """Every goal-ending RTL path of a solved policy, as jobs from the root, ``copies`` times
-    with different seeds."""
+def path_jobs(solve: HPlan, count: int) -> list[RefinementJob]:
+    """``count`` jobs from the root, cycling through the goal-ending RTL paths of a solved
+    policy, each with its own seed."""
     paths = []
 
     def walk(node, steps):
@@ -176,14 +181,10 @@ def path_jobs(solve: HPlan, copies: int) -> list[RefinementJob]:
 
     walk(solve.dag.root, [])
     inst = solve.instance
-    jobs = []
-    for copy in range(copies):
-        for i, steps in enumerate(paths):
-            jobs.append(RefinementJob(
-                job_id=f"bench/{copy}/{i}", problem_key=inst.key, domain=inst.refiners,
-                scene=inst.scene, start=inst.start, steps=steps, seed=1000 * copy + i,
-                budget=Budget(8, 20.0, 1.0), params=dict(inst.refiner_params)))
-    return jobs
+    return [RefinementJob(job_id=f"bench/{i}", problem_key=inst.key, domain=inst.refiners,
+                          scene=inst.scene, start=inst.start, steps=paths[i % len(paths)],
+                          seed=i, budget=Budget(8, 20.0, 1.0), params=dict(inst.refiner_params))
+            for i in range(count)]
 
 
 def throughput(instance: ProblemInstance, jobs: list[RefinementJob], workers: int) -> dict:
@@ -234,7 +235,7 @@ def section_scaling(args) -> tuple[list[dict], str]:
     overrides = dict(kv.split("=", 1) for kv in args.order_set)
     base, solve = solve_once("scaling", "cluttered_table", args.order_problem, overrides, 1,
                              args.workers, "pc", args.time_limit)
-    jobs = path_jobs(solve, copies=args.scaling_copies)
+    jobs = path_jobs(solve, args.scaling_jobs)
     rows = []
     for rep in range(args.runs):
         for workers in (1, 2):
@@ -251,9 +252,8 @@ def section_scaling(args) -> tuple[list[dict], str]:
     ratios = [b["actions_per_s"] / a["actions_per_s"]
               for a, b in zip(rows[0::2], rows[1::2])]
     t = {w: median([r.time_s for r in solves if r.workers == w]) for w in (1, 2)}
-    lines = [f"Batch: {len(jobs)} jobs ({len(jobs) // args.scaling_copies} RTL paths of "
-             f"{args.order_problem} seed 1, x{args.scaling_copies}), "
-             f"{sum(len(j.steps) for j in jobs)} actions.", "",
+    lines = [f"Batch: {len(jobs)} jobs (RTL paths of {args.order_problem} seed 1 from the "
+             f"root), {sum(len(j.steps) for j in jobs)} actions.", "",
              "| workers | median refined actions/s | median solve time_s |", "|---|---|---|",
              f"| 1 | {fmt(m[1])} | {fmt(t[1])} |", f"| 2 | {fmt(m[2])} | {fmt(t[2])} |", "",
              f"throughput 2 workers / 1 worker: median of paired ratios {fmt(median(ratios))} "
@@ -295,9 +295,9 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--time-limit", type=float, default=120.0)
     parser.add_argument("--sections", default="solve,order,scaling")
-    parser.add_argument("--order-problem", default="cluttered-15-p0.9")
-    parser.add_argument("--order-set", nargs="*", default=["delicate_fraction=1.0"])
-    parser.add_argument("--scaling-copies", type=int, default=4)
+    parser.add_argument("--order-problem", default="clear-delicate-6")
+    parser.add_argument("--order-set", nargs="*", default=[])
+    parser.add_argument("--scaling-jobs", type=int, default=24)
     parser.add_argument("--out-dir", type=Path, default=ROOT / "bench" / "results")
     parser.add_argument("-v", "--verbose", action="store_true")
     args = parser.parse_args(argv)

@@ -63,7 +63,7 @@ COVERAGE_TOL = 1e-9
 class Dispatcher(Protocol):
     """What the loop needs from the worker side (``coordinator.worker_pool.WorkerPool``)."""
 
-    def submit(self, job: RefinementJob) -> str | None: ...
+    def submit(self, job: RefinementJob, *, worker_id: str | None = None) -> str | None: ...
 
     def events(self, timeout: float) -> list[Any]: ...
 
@@ -185,6 +185,8 @@ class HPlan:
         self._leases: dict[str, _Lease] = {}
         self._deferred: list[tuple[DagNode, PrgEdge]] = []
         self._job_counter = 0
+        self._warmed: set[str] = set()
+        self._warm_ups: set[str] = set()
         self._coverage = 0.0
         self._totals: DagTotals | None = None
         self._started = time.perf_counter()
@@ -345,11 +347,28 @@ class HPlan:
                 break
             node.lease = job.job_id
             self._leases[job.job_id] = _Lease(job, node, path, worker, self.elapsed())
+            self._warmed.add(worker)
             self.stats.jobs_submitted += 1
+        self._warm_up_idle_workers()
         if self._deferred and not any(True for _ in self._candidates()):
             deferred, self._deferred = self._deferred, []
             for node, edge in deferred:
                 self._replan(node, edge)
+
+    def _warm_up_idle_workers(self) -> None:
+        """Have each idle worker that has had no job of this problem build its world now, with
+        a job of no steps, so that its first real job does not start by building it (a world is
+        a large part of a short job, and early on most workers wait for the first path)."""
+        for worker in self.dispatcher.idle_workers():
+            if worker in self._warmed:
+                continue
+            job = RefinementJob(
+                job_id=f"{self.instance.key}/warm-up/{worker}", problem_key=self.instance.key,
+                domain=self.instance.refiners, scene=self.instance.scene,
+                start=self.instance.start, steps=(), params=dict(self.instance.refiner_params))
+            if self.dispatcher.submit(job, worker_id=worker) is not None:
+                self._warmed.add(worker)
+                self._warm_ups.add(job.job_id)
 
     def _job(self, node: DagNode, path: Sequence[PathStepRef]) -> RefinementJob:
         self._job_counter += 1
@@ -426,6 +445,9 @@ class HPlan:
 
     def _handle(self, event: Any) -> None:
         if isinstance(event, JobDone):
+            if event.result.job_id in self._warm_ups:
+                self._warm_ups.discard(event.result.job_id)
+                return
             self._merge(event.result)
         elif isinstance(event, JobLost):
             lease = self._leases.pop(event.job.job_id, None)

@@ -156,12 +156,13 @@ class FakeDispatcher:
         busy = {w for w, _ in self.in_flight.values()}
         return [w for w in self.workers() if w not in busy]
 
-    def submit(self, job: RefinementJob) -> str | None:
-        idle = self.idle_workers()
+    def submit(self, job: RefinementJob, *, worker_id: str | None = None) -> str | None:
+        idle = [w for w in self.idle_workers() if worker_id in (None, w)]
         if not idle:
             return None
         self.in_flight[job.job_id] = (idle[0], job)
-        self.submitted.append(job)
+        if job.steps:
+            self.submitted.append(job)
         self.max_in_flight = max(self.max_in_flight, len(self.in_flight))
         if self.on_submit is not None:
             self.on_submit(job)
