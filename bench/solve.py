@@ -148,21 +148,28 @@ def section_order(args) -> tuple[list[Run], str]:
                                    seed, args.workers, order, args.time_limit)[0])
     lines = [f"Problem {args.order_problem} {' '.join(args.order_set)}, {args.workers} workers; "
              f"time until coverage first reaches {COVERAGE_FRACTION:.0%} of its final value.", "",
-             "| order | runs | solved | median t80 s | median time_s | median RTL paths refined |",
-             "|---|---|---|---|---|---|"]
+             "| order | runs | solved | median first coverage s | median t80 s | median time_s "
+             "| median refined actions |",
+             "|---|---|---|---|---|---|---|"]
     medians = {}
     for order in ("pc", "random"):
         rs = [r for r in runs if r.order == order]
         medians[order] = median([r.time_to(COVERAGE_FRACTION) for r in rs])
+        first = median([next((t for t, c in r.timeline if c > 0), None) for r in rs])
         lines.append(f"| {order} | {len(rs)} | {sum(r.status == 'solved' for r in rs)} | "
-                     f"{fmt(medians[order])} | {fmt(median([r.time_s for r in rs]))} | "
+                     f"{fmt(first)} | {fmt(medians[order])} | {fmt(median([r.time_s for r in rs]))} | "
                      f"{fmt(median([r.refined_actions for r in rs]), 0)} |")
     ratio = (medians["pc"] / medians["random"]
              if medians["pc"] is not None and medians["random"] else None)
     total = {o: median([r.time_s for r in runs if r.order == o]) for o in ("pc", "random")}
+    after_first = {o: median([r.time_to(COVERAGE_FRACTION) - next(t for t, c in r.timeline if c > 0)
+                              for r in runs if r.order == o and r.coverage > 0])
+                   for o in ("pc", "random")}
     lines += ["", f"p/c t80 / random t80 = {fmt(ratio)} (target: at most {ORDER_TARGET})",
               f"p/c t80 / random total time = {fmt(medians['pc'] / total['random'])}; "
-              f"p/c t80 / p/c total time = {fmt(medians['pc'] / total['pc'])}"]
+              f"p/c t80 / p/c total time = {fmt(medians['pc'] / total['pc'])}",
+              f"counted from each run's first covered path (both orders must refine one whole "
+              f"path first): p/c / random = {fmt(after_first['pc'] / after_first['random'])}"]
     return runs, "\n".join(lines)
 
 
