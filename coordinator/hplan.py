@@ -222,6 +222,8 @@ class HPlan:
         return "frontier", ev.plan.action_for(state, steps_left)
 
     def _frontier_value(self, node: DagNode) -> tuple[float, int]:
+        if node.kind == "replanning" and node.estimate is not None:
+            return node.estimate
         ev = self._evaluator(node.plan_id).evaluate(node.abstract, node.steps_left,
                                                     self._depth_left(node.depth))
         return ev.goal_probability, ev.paths
@@ -428,9 +430,10 @@ class HPlan:
         self._changed()
         if ready.plan is None:
             log.warning("replanning at node %d failed: %s", node.id, ready.error)
-            node.kind, node.failures = "frontier", node.failures + 1
+            node.kind, node.failures, node.estimate = "frontier", node.failures + 1, None
             return
         prg.plan = ready.plan
+        node.estimate = None
         if ready.request.action is not None and ready.plan.goal_probability <= 0.0:
             # An exploration step that leads nowhere: keep the node's plan.
             node.kind = "frontier"
@@ -498,6 +501,7 @@ class HPlan:
             return
         new = tuple(f for f in facts if f not in self.stats.facts_learned)
         self.stats.facts_learned.extend(new)
+        current.estimate = self._frontier_value(current)
         current.abstract = state
         edge = PrgEdge(current.plan_id, result.job_id, depth, facts,
                        failure.reason if failure is not None else "")

@@ -68,6 +68,9 @@ class DagNode:
     lease: str | None = None
     failures: int = 0
     attempts: int = 0
+    estimate: tuple[float, int] | None = None
+    """While replanning after new facts: the goal probability and path count the node had
+    before them (what the snapshot shows until the new plan is grafted)."""
 
 
 ArrivalKey = tuple[int, str, int, int | None]

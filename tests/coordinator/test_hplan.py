@@ -193,6 +193,8 @@ def test_the_loop_keeps_merging_and_publishing_while_the_solver_replans():
     for snap in solve.run():
         if solve.planner.pending:
             during_replan.append(snap.coverage)
+            # Until the new plan comes, the node keeps the value it had before the facts.
+            assert snap.goal_probability == pytest.approx(1.0)
     assert max(during_replan) == pytest.approx(0.8)
     assert solve.status == "solved"
     assert solve.totals().goal_probability == pytest.approx(0.8)  # tails is a dead end now
