@@ -15,7 +15,9 @@ One turn of the loop:
    and a random path (``order="random"``, the paper's baseline). The job is the path's unrefined
    suffix from the node's concrete state; the node is **leased** to it, so no other job refines
    from it until the answer comes or the job is lost, and jobs never overlap: each starts at a
-   different frontier node and creates only new nodes below it;
+   different frontier node and merges only into nodes its own merge creates (a step that
+   arrives at a node that existed before links to it and stops there: that node is refined by
+   its own jobs);
 3. merge the answers: every concretized step becomes a refined edge whose children (one per
    named outcome, with the refiner's concrete states) are merged with equal existing nodes; on a
    failure at step ``d`` the refined prefix is kept and, when the refiner reported facts the node
@@ -172,6 +174,8 @@ class HPlan:
 
     def __init__(self, instance: ProblemInstance, dispatcher: Dispatcher,
                  options: SolveOptions = SolveOptions(), model: AbstractModel | None = None) -> None:
+        self._started = time.perf_counter()
+        self._ended: float | None = None
         self.instance = instance
         self.dispatcher = dispatcher
         self.options = options
@@ -189,7 +193,6 @@ class HPlan:
         self._warm_ups: set[str] = set()
         self._coverage = 0.0
         self._totals: DagTotals | None = None
-        self._started = time.perf_counter()
 
         first = self.prg.add(0, self.model.init)
         plan = self.model.solve_growing(self.model.init)
@@ -242,6 +245,9 @@ class HPlan:
     # -- the loop -------------------------------------------------------------------------------
 
     def elapsed(self) -> float:
+        """Seconds since the solve began (grounding included), frozen once it has ended."""
+        if self._ended is not None:
+            return self._ended
         return time.perf_counter() - self._started
 
     def snapshot(self) -> CoverageSnapshot:
@@ -271,6 +277,8 @@ class HPlan:
                     self._check_done()
                 if self.status == "running":
                     self._dispatch()
+                elif self._ended is None:
+                    self._ended = self.elapsed()
                 snap = self.snapshot()
                 key = (snap.coverage, snap.goal_probability, snap.refined_paths, snap.total_paths,
                        snap.jobs_in_flight, snap.workers, snap.prg_nodes, snap.status)
@@ -463,13 +471,27 @@ class HPlan:
         self._changed()
 
     def _merge(self, result: RefinementResult) -> None:
-        lease = self._leases.pop(result.job_id, None)
+        lease = self._leases.get(result.job_id)
         if lease is None or lease.job.attempt != result.attempt:
+            # Not an answer to a job in flight (late, duplicated, or of another attempt): the
+            # lease, if any, stays until its own answer or its loss.
             self.stats.stale_results += 1
             return
+        del self._leases[result.job_id]
         self.stats.jobs_done += 1
         node = lease.node
         node.lease = None
+        problem = self._malformed(result, lease)
+        if problem is not None:
+            log.warning("job %s: unusable answer (%s); counted as a failed try", result.job_id,
+                        problem)
+            self.stats.jobs_failed += 1
+            node.failures += 1
+            return
+        # Merge the concretized prefix. A job owns its start node and the nodes its own merge
+        # creates; when a step arrives at a node that existed before (an equal node reached
+        # another way), that node keeps its own life (it may be leased to another job), so the
+        # merge stops there, and so do this job's failure facts.
         current: DagNode | None = node
         merged = 0
         for conc, step in zip(result.concretizations, lease.path):
@@ -477,10 +499,11 @@ class HPlan:
                 current = None
                 break
             outcomes = self.model.outcomes(current.abstract, current.action)
+            before = len(self.dag.nodes)
             children = self.dag.refine(current, conc, outcomes, result.job_id, self._classify)
             merged += 1
-            follow = [c for o, c in zip(outcomes, children) if o.name == step.outcome]
-            current = follow[0]
+            follow = next(c for o, c in zip(outcomes, children) if o.name == step.outcome)
+            current = follow if follow.id >= before else None
         self.stats.refined_actions += merged
         if result.refined:
             return
@@ -510,6 +533,34 @@ class HPlan:
             self._deferred.append((current, edge))
         else:
             self._replan(current, edge)
+
+    def _malformed(self, result: RefinementResult, lease: _Lease) -> str | None:
+        """Why a worker's answer cannot be merged as it stands (``None``: it can): each
+        concretization must be of its step's action and name exactly the outcomes the
+        abstract model expects, a ``refined`` answer must concretize every step, and a failure
+        depth must match the prefix it comes with."""
+        concs = result.concretizations
+        if len(concs) > len(lease.path):
+            return f"{len(concs)} concretizations for {len(lease.path)} steps"
+        if result.refined and len(concs) != len(lease.path):
+            return f"refined, but {len(concs)} concretizations for {len(lease.path)} steps"
+        failure = result.failure
+        if not result.refined and failure is not None and failure.depth is not None and (
+            failure.depth != len(concs)
+        ):
+            return f"failure at depth {failure.depth} after {len(concs)} concretizations"
+        state = lease.node.abstract
+        for i, (conc, step) in enumerate(zip(concs, lease.path)):
+            expected = self.model.action_ref(step.action)
+            if conc.action != expected:
+                return f"step {i}: a concretization of {conc.action.name}, not {expected.name}"
+            outcomes = self.model.outcomes(state, step.action)
+            names = sorted(o.name for o in outcomes)
+            if sorted(o.name for o in conc.outcomes) != names:
+                return (f"step {i}: outcomes {sorted(o.name for o in conc.outcomes)}, the model "
+                        f"has {names}")
+            state = next(o.successor for o in outcomes if o.name == step.outcome)
+        return None
 
     # -- output ---------------------------------------------------------------------------------
 

@@ -13,7 +13,8 @@ Semantics:
 
 - one job per worker at a time; :meth:`submit` returns ``None`` when no worker is idle;
 - a job is *lost* (:class:`JobLost`) when its worker leaves (its liveliness token goes: the process
-  ended, or hung for longer than the lease) or when no answer came within
+  ended, or was stopped or cut off for longer than the lease; a worker stuck in a native call
+  keeps its token, since zenoh's threads still run) or when no answer came within
   ``job.budget.max_time + grace`` seconds of sending it. A worker whose job overran is not given
   another one until it answers (its late answer, if it comes, is delivered as a *stale*
   :class:`JobDone`);
@@ -50,7 +51,7 @@ log = logging.getLogger(__name__)
 
 DEFAULT_GRACE_S = 10.0
 """Seconds a job may run beyond its ``budget.max_time`` (world building, transport) before the
-pool declares it lost. Dead and hung workers are found sooner, by their liveliness token."""
+pool declares it lost. Dead and stopped workers are found sooner, by their liveliness token."""
 INFO_TIMEOUT_S = 10.0
 """How long the pool waits for a worker's answer to its info query."""
 

@@ -58,18 +58,20 @@ def test_solve_then_validate(tmp_path: Path, domain: str, problem: str, limit: i
 
 @pytest.mark.slow
 def test_killing_a_worker_does_not_stop_the_solve():
-    instance = get_domain("cluttered_table").build("cluttered-15", seed=1)
+    # clear-delicate-4 has 16 paths, so both workers soon hold a refinement job at once.
+    instance = get_domain("cluttered_table").build("clear-delicate-4", seed=1)
     killed = []
 
     def kill_one_when_both_busy(snap, local):
-        if not killed and snap.jobs_in_flight >= 1 and snap.workers == 2:
+        if not killed and snap.jobs_in_flight == 2:
             local.kill(0)
             killed.append(snap.elapsed)
 
     summary, solve = run_solve(instance, SolveOptions(seed=1, time_limit=120.0), workers=2,
                                on_snapshot=kill_one_when_both_busy)
-    assert killed, "no moment with two workers and a job in flight"
-    assert summary["status"] == "solved", summary
+    assert killed, "no moment with two jobs in flight"
+    assert summary["jobs"]["lost"] >= 1  # its job went back to the queue...
+    assert summary["status"] == "solved", summary  # ...and was refined by the other worker
     assert summary["coverage"] == pytest.approx(1.0)
     assert summary["workers"] == 1
 

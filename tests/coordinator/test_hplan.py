@@ -124,6 +124,32 @@ def test_equal_nodes_share_one_refined_subtree():
     assert len(children) > len(set(children))  # one node with two parents
 
 
+def _guarded_refine(solve):
+    """Make the DAG refuse to refine a node leased to another job than the one merging."""
+    refine = solve.dag.refine
+
+    def guarded(node, conc, outcomes, job_id, classify):
+        assert node.lease in (None, job_id), f"node {node.id} leased to {node.lease}, {job_id} refines it"
+        return refine(node, conc, outcomes, job_id, classify)
+
+    solve.dag.refine = guarded
+
+
+def _run_checked(solve):
+    """Run, checking at every snapshot that leases are exclusive and that the coverage the DAG
+    computes (not the snapshot's, which is clamped) never decreases."""
+    _guarded_refine(solve)
+    snaps, raw = [], []
+    for snap in solve.run():
+        leased = [lease.node.id for lease in solve._leases.values()]
+        assert len(leased) == len(set(leased)), "two jobs refine from one node"
+        assert all(solve.dag.nodes[i].kind == "frontier" for i in leased)
+        raw.append(solve.totals().coverage)
+        snaps.append(snap)
+    assert all(b >= a - 1e-12 for a, b in zip(raw, raw[1:])), raw
+    return snaps
+
+
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 10_000), workers=st.integers(2, 8),
        max_steps=st.one_of(st.none(), st.integers(1, 3)),
@@ -133,12 +159,7 @@ def test_leases_are_exclusive_and_coverage_monotone_under_concurrency(seed, work
     dispatcher = FakeDispatcher(workers_count=workers, seed=seed, lose_probability=lose,
                                 max_steps=max_steps)
     solve = HPlan(COINS, dispatcher, SolveOptions(seed=seed, order=order, time_limit=20.0))
-    snaps = []
-    for snap in solve.run():
-        leased = [lease.node.id for lease in solve._leases.values()]
-        assert len(leased) == len(set(leased)), "two jobs refine from one node"
-        assert all(solve.dag.nodes[i].kind == "frontier" for i in leased)
-        snaps.append(snap)
+    snaps = _run_checked(solve)
     assert solve.status == "solved"
     assert_monotone(snaps)
     paths = tree_paths(solve)
@@ -198,3 +219,54 @@ def test_the_loop_keeps_merging_and_publishing_while_the_solver_replans():
     assert max(during_replan) == pytest.approx(0.8)
     assert solve.status == "solved"
     assert solve.totals().goal_probability == pytest.approx(0.8)  # tails is a dead end now
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 10_000), workers=st.integers(2, 6),
+       fails=st.integers(1, 3), order=st.sampled_from(["pc", "random"]))
+def test_merged_nodes_are_never_refined_by_two_jobs(seed, workers, fails, order):
+    # Both toss branches meet at m; m's move fails a few times without facts, so jobs keep
+    # arriving at the shared node while another job may hold it.
+    flaky = lambda a, n: () if a.args[:2] == ("m", "x") and n <= fails else None  # noqa: E731
+    dispatcher = FakeDispatcher(fail=flaky, workers_count=workers, seed=seed)
+    solve = HPlan(GATHER, dispatcher, SolveOptions(seed=seed, order=order, time_limit=20.0))
+    _run_checked(solve)
+    assert solve.status == "solved"
+    assert solve.dag.merges >= 1
+    assert solve.totals().coverage == pytest.approx(1.0)
+
+
+def _replace(result, **changes):
+    from dataclasses import replace
+
+    return replace(result, **changes)
+
+
+def _drop_an_outcome(result):
+    conc = result.concretizations[0]
+    return _replace(result, concretizations=(
+        _replace(conc, outcomes=conc.outcomes[:1]),) + result.concretizations[1:])
+
+
+def _another_action(result):
+    from common.refinement import ActionRef
+
+    conc = result.concretizations[0]
+    return _replace(result, concretizations=(
+        _replace(conc, action=ActionRef("crawl", conc.action.args)),) + result.concretizations[1:])
+
+
+@pytest.mark.parametrize("corrupt", [
+    lambda r: _replace(r, attempt=r.attempt + 1),
+    _drop_an_outcome,
+    _another_action,
+    lambda r: _replace(r, concretizations=r.concretizations[:-1]),
+    lambda r: _replace(r, status="failed", concretizations=()),
+], ids=["another-attempt", "missing-outcome", "another-action", "refined-but-short",
+        "failed-without-reason"])
+def test_an_unusable_worker_answer_costs_one_try_not_the_solve(corrupt):
+    dispatcher = FakeDispatcher(corrupt=corrupt)
+    solve, snaps = run(TOSS, dispatcher)
+    assert dispatcher.corrupt is None  # the bad answer was sent
+    assert solve.status == "solved" and snaps[-1].coverage == pytest.approx(1.0)
+    assert not solve._leases

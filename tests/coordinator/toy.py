@@ -141,6 +141,10 @@ class FakeDispatcher:
     lose_probability: float = 0.0
     max_steps: int | None = None
     on_submit: Callable[[RefinementJob], None] | None = None
+    corrupt: Callable[[RefinementResult], RefinementResult | None] | None = None
+    """Applied to each answer until it returns something: the first answer it changes is sent
+    in its place (and, for a changed attempt, the job is then lost, as the pool does when the
+    real answer never comes)."""
     in_flight: dict[str, tuple[str, RefinementJob]] = field(default_factory=dict)
     submitted: list[RefinementJob] = field(default_factory=list)
     tries: dict[str, int] = field(default_factory=dict)
@@ -178,7 +182,14 @@ class FakeDispatcher:
             worker, job = self.in_flight.pop(job_id)
             if self.rng.random() < self.lose_probability:
                 out.append(JobLost(worker, job, "fake loss"))
-            else:
-                out.append(JobDone(worker, fake_refine(job, self.fail, self.tries,
-                                                       self.max_steps)))
+                continue
+            result = fake_refine(job, self.fail, self.tries, self.max_steps)
+            changed = None if self.corrupt is None or not job.steps else self.corrupt(result)
+            if changed is None:
+                out.append(JobDone(worker, result))
+                continue
+            self.corrupt = None
+            out.append(JobDone(worker, changed))
+            if changed.attempt != job.attempt:
+                out.append(JobLost(worker, job, "no answer within the budget"))
         return out
