@@ -13,6 +13,7 @@ steps left, under a finite horizon) -> ground action, closed under the outcomes 
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Hashable, Mapping
 from dataclasses import dataclass, field
@@ -112,13 +113,14 @@ class AbstractModel:
 
     # -- solving --------------------------------------------------------------------------------
 
-    def solve(self, state: int, steps_left: int | None) -> Plan:
+    def solve(self, state: int, steps_left: int | None, max_time: float = math.inf) -> Plan:
         """The solver's policy from ``state`` with ``steps_left`` actions left (``None``:
-        unbounded). Runs in the planner's thread only (solvers are not thread-safe)."""
+        unbounded), within ``max_time`` seconds (``SolverTimeout`` otherwise). Runs in one
+        thread at a time (solvers are not thread-safe): the planner's, once the loop runs."""
         solver = self._solvers.get(steps_left)
         if solver is None:
             solver = self._solvers[steps_left] = LAOStar(self.task, horizon=steps_left)
-        result = solver.solve(state)
+        result = solver.solve(state, max_time=max_time)
         return Plan(state, steps_left, result.policy, result.goal_probability, steps_left,
                     result.time_s)
 
@@ -135,7 +137,8 @@ class AbstractModel:
         self.horizon = horizon
         return plan
 
-    def explore_plan(self, state: int, steps_left: int | None, action: int) -> Plan:
+    def explore_plan(self, state: int, steps_left: int | None, action: int,
+                     max_time: float = math.inf) -> Plan:
         """A plan that takes ``action`` at ``state`` and then follows the solver's policy from
         each successor (the exploration step that keeps the search probabilistically complete)."""
         policy: dict[Hashable, int] = {}
@@ -145,7 +148,8 @@ class AbstractModel:
         for outcome in self.outcomes(state, action):
             if next_left is not None and next_left < 0:
                 continue
-            sub = self.solve(outcome.successor, next_left)
+            left = max_time - (time.perf_counter() - started)
+            sub = self.solve(outcome.successor, next_left, max_time=max(left, 1e-3))
             for key, a in sub.policy.items():
                 policy.setdefault(key, a)
             value += outcome.probability * sub.goal_probability

@@ -415,7 +415,8 @@ class HPlan:
                            f" after {node.failures} failed refinements")
             prg = self.prg.add(node.id, node.abstract, edge)
             node.kind = "replanning"
-            self.planner.explore(prg.id, node.id, node.abstract, node.steps_left, action)
+            self.planner.explore(prg.id, node.id, node.abstract, node.steps_left, action,
+                                 self._deadline())
             self.stats.explorations += 1
             self._changed()
             return True
@@ -424,9 +425,13 @@ class HPlan:
     def _replan(self, node: DagNode, edge: PrgEdge) -> None:
         prg = self.prg.add(node.id, node.abstract, edge)
         node.kind = "replanning"
-        self.planner.replan(prg.id, node.id, node.abstract, node.steps_left)
+        self.planner.replan(prg.id, node.id, node.abstract, node.steps_left, self._deadline())
         self.stats.replans += 1
         self._changed()
+
+    def _deadline(self) -> float:
+        """The ``time.perf_counter()`` value at which the time limit ends."""
+        return self._started + self.options.time_limit
 
     def _step_plans(self) -> None:
         for ready in self.planner.poll():

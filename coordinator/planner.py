@@ -11,8 +11,10 @@ threads every few milliseconds), it only runs slower while a solve is in progres
 from __future__ import annotations
 
 import logging
+import math
 import queue
 import threading
+import time
 from dataclasses import dataclass
 
 from coordinator.abstract_model import AbstractModel, Plan
@@ -29,6 +31,8 @@ class PlanRequest:
     state: int
     steps_left: int | None
     action: int | None = None
+    deadline: float = math.inf
+    """``time.perf_counter()`` value by which the solve must end (the solve's time limit)."""
 
 
 @dataclass(frozen=True)
@@ -56,12 +60,13 @@ class BackgroundPlanner:
         """Requests not yet collected by :meth:`poll`."""
         return self._pending
 
-    def replan(self, prg_id: int, dag_node: int, state: int, steps_left: int | None) -> None:
-        self._submit(PlanRequest(prg_id, dag_node, state, steps_left))
+    def replan(self, prg_id: int, dag_node: int, state: int, steps_left: int | None,
+               deadline: float = math.inf) -> None:
+        self._submit(PlanRequest(prg_id, dag_node, state, steps_left, None, deadline))
 
     def explore(self, prg_id: int, dag_node: int, state: int, steps_left: int | None,
-                action: int) -> None:
-        self._submit(PlanRequest(prg_id, dag_node, state, steps_left, action))
+                action: int, deadline: float = math.inf) -> None:
+        self._submit(PlanRequest(prg_id, dag_node, state, steps_left, action, deadline))
 
     def _submit(self, request: PlanRequest) -> None:
         self._pending += 1
@@ -84,11 +89,12 @@ class BackgroundPlanner:
             if request is None:
                 return
             try:
+                budget = max(request.deadline - time.perf_counter(), 1e-3)
                 if request.action is None:
-                    plan = self.model.solve(request.state, request.steps_left)
+                    plan = self.model.solve(request.state, request.steps_left, budget)
                 else:
                     plan = self.model.explore_plan(request.state, request.steps_left,
-                                                   request.action)
+                                                   request.action, budget)
                 self._ready.put(PlanReady(request, plan))
             except Exception as exc:  # a solver or domain error must reach the loop, not vanish
                 log.exception("planning from DAG node %d failed", request.dag_node)
