@@ -46,11 +46,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from common.refinement import Budget, PathStep, RefinementJob  # noqa: E402
-from coordinator.events import JobDone, JobLost  # noqa: E402
-from coordinator.hplan import HPlan, SolveOptions  # noqa: E402
-from coordinator.solve_command import run_solve  # noqa: E402
-from domains.registry import ProblemInstance, get_domain  # noqa: E402
+from common.refinement import Budget, PathStep, RefinementJob
+from coordinator.events import JobDone, JobLost
+from coordinator.hplan import HPlan, SolveOptions
+from coordinator.solve_command import run_solve
+from domains.registry import ProblemInstance, get_domain
 
 log = logging.getLogger("bench.solve")
 

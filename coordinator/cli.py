@@ -12,7 +12,7 @@ import json
 import logging
 import sys
 import time
-from typing import Sequence
+from collections.abc import Sequence
 
 from coordinator.arguments import non_negative_int
 from coordinator.policy_commands import add_policy_commands

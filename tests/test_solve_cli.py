@@ -67,8 +67,8 @@ def test_killing_a_worker_does_not_stop_the_solve():
             local.kill(0)
             killed.append(snap.elapsed)
 
-    summary, solve = run_solve(instance, SolveOptions(seed=1, time_limit=120.0), workers=2,
-                               on_snapshot=kill_one_when_both_busy)
+    summary, _ = run_solve(instance, SolveOptions(seed=1, time_limit=120.0), workers=2,
+                           on_snapshot=kill_one_when_both_busy)
     assert killed, "no moment with two jobs in flight"
     assert summary["jobs"]["lost"] >= 1  # its job went back to the queue...
     assert summary["status"] == "solved", summary  # ...and was refined by the other worker

@@ -28,8 +28,8 @@ state with the best exit costs what it costs, and the C part of the backup pays 
 from __future__ import annotations
 
 import time
+from collections.abc import Hashable
 from dataclasses import dataclass
-from typing import Hashable
 
 from common.grounding import GroundTask
 from coordinator.ssp.heuristics import INFINITY, HMax
@@ -70,7 +70,7 @@ class SolveResult:
 
 @dataclass
 class _Node:
-    __slots__ = ("p", "c", "transitions", "best", "terminal", "goal")
+    __slots__ = ("best", "c", "goal", "p", "terminal", "transitions")
     p: float
     c: float
     transitions: list[tuple[float, list[tuple[float, Hashable]], int]] | None

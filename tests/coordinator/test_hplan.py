@@ -61,7 +61,7 @@ def assert_monotone(snaps):
 
 
 def test_replans_after_a_failure_with_facts():
-    blocked = lambda a, n: ("(blocked r1)",) if a.args[-1:] == ("r1",) else None  # noqa: E731
+    blocked = lambda a, n: ("(blocked r1)",) if a.args[-1:] == ("r1",) else None
     solve, snaps = run(ROUTES, FakeDispatcher(fail=blocked))
     assert solve.status == "solved"
     assert snaps[-1].coverage == pytest.approx(1.0)
@@ -74,14 +74,14 @@ def test_replans_after_a_failure_with_facts():
 
 
 def test_lazy_abstraction_also_replans():
-    blocked = lambda a, n: ("(blocked r1)",) if a.args[-1:] == ("r1",) else None  # noqa: E731
+    blocked = lambda a, n: ("(blocked r1)",) if a.args[-1:] == ("r1",) else None
     solve, _ = run(ROUTES, FakeDispatcher(fail=blocked), abstraction="lazy")
     assert solve.status == "solved" and solve.stats.replans == 1
 
 
 def test_exploration_reaches_a_solution_the_first_policy_cannot():
     # r1 never refines and its failures teach nothing: only trying another action helps.
-    stuck = lambda a, n: () if a.args[-1:] == ("r1",) else None  # noqa: E731
+    stuck = lambda a, n: () if a.args[-1:] == ("r1",) else None
     without, _ = run(ROUTES, FakeDispatcher(fail=stuck), explore=0.0, time_limit=1.0)
     assert without.status == "timeout" and without.totals().coverage == 0.0
     solve, snaps = run(ROUTES, FakeDispatcher(fail=stuck), explore=0.5, seed=3)
@@ -207,7 +207,7 @@ def test_the_loop_keeps_merging_and_publishing_while_the_solver_replans():
 
     # tails (refined first) finds its way blocked; the replan takes a second, during which the
     # heads branch is refined and published.
-    blocked = lambda a, n: ("(blocked rt)",) if a.args[-1:] == ("rt",) else None  # noqa: E731
+    blocked = lambda a, n: ("(blocked rt)",) if a.args[-1:] == ("rt",) else None
     solve = HPlan(TOSS, FakeDispatcher(fail=blocked, workers_count=2),
                   SolveOptions(time_limit=20.0), model=SlowReplans(TOSS))
     during_replan = []
@@ -227,7 +227,7 @@ def test_the_loop_keeps_merging_and_publishing_while_the_solver_replans():
 def test_merged_nodes_are_never_refined_by_two_jobs(seed, workers, fails, order):
     # Both toss branches meet at m; m's move fails a few times without facts, so jobs keep
     # arriving at the shared node while another job may hold it.
-    flaky = lambda a, n: () if a.args[:2] == ("m", "x") and n <= fails else None  # noqa: E731
+    flaky = lambda a, n: () if a.args[:2] == ("m", "x") and n <= fails else None
     dispatcher = FakeDispatcher(fail=flaky, workers_count=workers, seed=seed)
     solve = HPlan(GATHER, dispatcher, SolveOptions(seed=seed, order=order, time_limit=20.0))
     _run_checked(solve)
