@@ -35,7 +35,7 @@ class Plan:
     """An abstract policy from one state.
 
     ``policy`` maps a state (``horizon is None``) or a ``(state, steps_left)`` pair to an action
-    index; ``goal_probability`` is the solver's value at the root; ``solve_time_s`` what it cost.
+    index; ``goal_probability`` is the solver's value at the root.
     """
 
     root: int
@@ -43,7 +43,6 @@ class Plan:
     policy: Mapping[Hashable, int]
     goal_probability: float
     horizon: int | None
-    solve_time_s: float = 0.0
     forced: tuple[Hashable, int] | None = None
 
     def action_for(self, state: int, steps_left: int | None) -> int | None:
@@ -62,10 +61,8 @@ class AbstractModel:
     instance: ProblemInstance
     task: GroundTask = field(init=False)
     horizon: int | None = field(init=False)
-    ground_time_s: float = field(init=False)
 
     def __post_init__(self) -> None:
-        started = time.perf_counter()
         name = f"<{self.instance.domain}/{self.instance.name}>"
         parsed = load_texts([
             (self.instance.domain_pddl, f"{name}/domain.pddl"),
@@ -73,7 +70,6 @@ class AbstractModel:
         ])
         self.task = ground(parsed, open_predicates=self.instance.open_predicates)
         self.horizon = self.instance.horizon
-        self.ground_time_s = time.perf_counter() - started
         self._solvers: dict[int | None, LAOStar] = {}
         self._named: dict[tuple[int, int], tuple[MatchedOutcome, ...]] = {}
         self._refs: dict[int, ActionRef] = {}
@@ -121,8 +117,7 @@ class AbstractModel:
         if solver is None:
             solver = self._solvers[steps_left] = LAOStar(self.task, horizon=steps_left)
         result = solver.solve(state, max_time=max_time)
-        return Plan(state, steps_left, result.policy, result.goal_probability, steps_left,
-                    result.time_s)
+        return Plan(state, steps_left, result.policy, result.goal_probability, steps_left)
 
     def solve_growing(self, state: int) -> Plan:
         """:meth:`solve` from the initial horizon, doubling it while the goal is unreachable
@@ -154,5 +149,4 @@ class AbstractModel:
                 policy.setdefault(key, a)
             value += outcome.probability * sub.goal_probability
         root_key: Hashable = state if steps_left is None else (state, steps_left)
-        return Plan(state, steps_left, policy, value, steps_left,
-                    time.perf_counter() - started, forced=(root_key, action))
+        return Plan(state, steps_left, policy, value, steps_left, forced=(root_key, action))

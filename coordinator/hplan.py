@@ -48,7 +48,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
 from common.refinement import Budget, PathStep, RefinementJob, RefinementResult
-from coordinator.abstract_model import AbstractModel, Plan
+from coordinator.abstract_model import AbstractModel
 from coordinator.events import JobDone, JobLost
 from coordinator.plan_eval import PathStepRef, PlanEvaluator
 from coordinator.planner import BackgroundPlanner, PlanReady
@@ -148,8 +148,6 @@ class _Lease:
     job: RefinementJob
     node: DagNode
     path: list[PathStepRef]
-    worker: str
-    started: float
 
 
 @dataclass
@@ -165,8 +163,6 @@ class SolveStats:
     explorations: int = 0
     refined_actions: int = 0
     facts_learned: list[str] = field(default_factory=list)
-    first_solve_s: float = 0.0
-    ground_s: float = 0.0
 
 
 class HPlan:
@@ -182,7 +178,7 @@ class HPlan:
         self.model = model or AbstractModel(instance)
         self.rng = random.Random(f"stamp/hplan/{options.seed}")
         self.prg = PlanRefinementGraph()
-        self.stats = SolveStats(ground_s=self.model.ground_time_s)
+        self.stats = SolveStats()
         self.timeline: list[tuple[float, float]] = []
         self.status: Status = "running"
         self._evaluators: dict[int, PlanEvaluator] = {}
@@ -196,7 +192,6 @@ class HPlan:
 
         first = self.prg.add(0, self.model.init)
         plan = self.model.solve_growing(self.model.init)
-        self.stats.first_solve_s = plan.solve_time_s
         first.plan = plan
         kind, action = self._classify(self.model.init, 0, plan.steps_left, first.id)
         self.dag = PolicyDag(self.model.init, instance.start, plan.steps_left, first.id, kind,
@@ -356,7 +351,7 @@ class HPlan:
             if worker is None:
                 break
             node.lease = job.job_id
-            self._leases[job.job_id] = _Lease(job, node, path, worker, self.elapsed())
+            self._leases[job.job_id] = _Lease(job, node, path)
             self._warmed.add(worker)
             self.stats.jobs_submitted += 1
         self._warm_up_idle_workers()
@@ -598,6 +593,3 @@ class HPlan:
             "time_s": round(snap.elapsed, 4),
             "timeline": [list(p) for p in self.timeline],
         }
-
-    def current_plan(self, node: DagNode) -> Plan:
-        return self.prg.plan(node.plan_id)

@@ -4,7 +4,6 @@ endpoint, or both to a zenoh router. Real processes, real zenoh, real refinement
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -75,4 +74,3 @@ def test_all_interfaces_listen_means_loopback_for_local_workers():
 
     assert local_endpoint("tcp/0.0.0.0:7447") == "tcp/127.0.0.1:7447"
     assert local_endpoint("tcp/10.1.2.3:7000") == "tcp/10.1.2.3:7000"
-    assert os.path.basename(sys.executable)  # keep the interpreter of the venv

@@ -19,27 +19,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from common.grounding import ground
 from common.outcome_match import match_outcomes
 from common.pick_place import BIN_CENTER, BIN_INNER_HALF, CAN_RADIUS
-from common.ppddl import load_texts
 from common.refinement import ActionRef, Budget, PathStep, RefinementJob
 from coordinator.ssp.lao import LAOStar
 from domains.cluttered_table import DOMAIN, layout, model
 from domains.registry import DomainError, get_domain, parse_overrides, problem_key
+from tests.domains.support import action_ref as _ref
+from tests.domains.support import task_of as _task
 
 BUDGET = Budget(samples_per_action=8, max_time=20.0, motion_time=1.0)
 """The coordinator's default job budget."""
-
-
-def _task(instance):
-    parsed = load_texts([(instance.domain_pddl, "domain"), (instance.problem_pddl, "problem")])
-    return ground(parsed, open_predicates=instance.open_predicates)
-
-
-def _ref(task, action: int) -> ActionRef:
-    ground_action = task.actions[action]
-    return ActionRef(ground_action.schema, ground_action.args)
 
 
 def _policy_states(task, solver, state: int) -> list[int]:

@@ -21,7 +21,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from common.grounding import ground
 from common.outcome_match import match_outcomes
 from common.policy_file import (
     PolicyEdge,
@@ -32,24 +31,15 @@ from common.policy_file import (
     read_policy,
     write_policy,
 )
-from common.ppddl import load_texts
 from common.refinement import ActionRef, Budget, PathStep, RefinementJob
 from coordinator.ssp.lao import LAOStar
 from domains.find_the_can import DOMAIN, scene
 from domains.registry import DomainError, get_domain
+from tests.domains.support import action_ref as _ref
+from tests.domains.support import task_of as _task
 
 BUDGET = Budget(samples_per_action=10, max_time=10.0, motion_time=0.5)
 """A job budget well above what a find-the-can job needs (~0.1-0.3 s)."""
-
-
-def _task(instance):
-    parsed = load_texts([(instance.domain_pddl, "domain"), (instance.problem_pddl, "problem")])
-    return ground(parsed, open_predicates=instance.open_predicates)
-
-
-def _ref(task, action: int) -> ActionRef:
-    ground_action = task.actions[action]
-    return ActionRef(ground_action.schema, ground_action.args)
 
 
 def _policy_paths(instance) -> list[tuple[float, tuple[PathStep, ...]]]:
@@ -239,7 +229,8 @@ def test_each_policy_path_refines_and_its_policy_file_validates(problem, cache, 
     from workers.validate import validate_policy
 
     instance = DOMAIN.build(problem)
-    root_atoms = _task(instance).atoms_of(_task(instance).init)
+    task = _task(instance)
+    root_atoms = task.atoms_of(task.init)
     reports = []
     for k, (probability, steps) in enumerate(_policy_paths(instance)):
         job = _job(instance, steps, name=f"path{k}")

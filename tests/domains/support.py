@@ -1,0 +1,21 @@
+"""What the domain tests share: a problem instance's ground task, as the coordinator grounds it,
+and a ground action as the refiners name it."""
+
+from __future__ import annotations
+
+from common.grounding import GroundTask
+from common.refinement import ActionRef
+from coordinator.abstract_model import AbstractModel
+from domains.registry import ProblemInstance
+
+
+def task_of(instance: ProblemInstance) -> GroundTask:
+    """The instance's ground task (open predicates kept as fluents), via the coordinator's own
+    :class:`~coordinator.abstract_model.AbstractModel`."""
+    return AbstractModel(instance).task
+
+
+def action_ref(task: GroundTask, action: int) -> ActionRef:
+    """Ground action ``action`` of ``task`` as an :class:`ActionRef`."""
+    ground_action = task.actions[action]
+    return ActionRef(ground_action.schema, ground_action.args)
