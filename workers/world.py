@@ -2,7 +2,9 @@
 
 One PyBullet client per process, always passed explicitly (``client``): nothing here keeps a
 module-level connection. Worlds are for geometry only: they are never stepped, so bodies have no
-meaningful mass; ``movable`` decides whether a body is a static collision object (fixed bodies) or
+meaningful mass, and never drawn, so they have no visual shapes (loading a URDF's visual meshes
+was nine tenths of the Panda's load time, about 0.25 s of every world built; pictures come from
+:mod:`workers.replay`'s own loader); ``movable`` decides whether a body is a static collision object (fixed bodies) or
 a dynamic one (movable objects, mobile or flying robots), because Bullet never reports contacts
 between two static objects.
 
@@ -129,29 +131,23 @@ def build_world(scene: Scene, client: int) -> World:
 # -- loading ------------------------------------------------------------------------------------
 
 
-def _visual_and_collision(shape: Shape, color: Sequence[float], client: int) -> tuple[int, int]:
+def _collision_shape(shape: Shape, client: int) -> int:
     if isinstance(shape, Box):
         kw = {"shapeType": p.GEOM_BOX, "halfExtents": list(shape.half_extents)}
-        vkw = kw
     elif isinstance(shape, Cylinder):
         kw = {"shapeType": p.GEOM_CYLINDER, "radius": shape.radius, "height": shape.height}
-        vkw = {"shapeType": p.GEOM_CYLINDER, "radius": shape.radius, "length": shape.height}
     elif isinstance(shape, Sphere):
         kw = {"shapeType": p.GEOM_SPHERE, "radius": shape.radius}
-        vkw = kw
     else:
         raise TypeError(f"not a primitive shape: {shape!r}")
-    col = p.createCollisionShape(physicsClientId=client, **kw)
-    vis = p.createVisualShape(rgbaColor=list(color), physicsClientId=client, **vkw)
-    return col, vis
+    return p.createCollisionShape(physicsClientId=client, **kw)
 
 
-def _create_primitive(shape: Shape, pose: Pose, dynamic: bool, color, client: int) -> int:
-    col, vis = _visual_and_collision(shape, color, client)
+def _create_primitive(shape: Shape, pose: Pose, dynamic: bool, client: int) -> int:
     return p.createMultiBody(
         baseMass=1.0 if dynamic else 0.0,
-        baseCollisionShapeIndex=col,
-        baseVisualShapeIndex=vis,
+        baseCollisionShapeIndex=_collision_shape(shape, client),
+        baseVisualShapeIndex=-1,
         basePosition=list(pose.position),
         baseOrientation=list(pose.orientation),
         physicsClientId=client,
@@ -167,14 +163,17 @@ def _load_body(body: Body, client: int) -> int:
             list(body.pose.orientation),
             useFixedBase=not body.movable,
             globalScaling=body.shape.scale,
+            flags=p.URDF_IGNORE_VISUAL_SHAPES,
             physicsClientId=client,
         )
-    return _create_primitive(body.shape, body.pose, body.movable, body.color, client)
+    return _create_primitive(body.shape, body.pose, body.movable, client)
 
 
 def _load_robot(spec: RobotSpec, client: int) -> RobotModel:
     if spec.urdf is not None:
-        flags = p.URDF_USE_SELF_COLLISION if spec.self_collision else 0
+        flags = p.URDF_IGNORE_VISUAL_SHAPES
+        if spec.self_collision:
+            flags |= p.URDF_USE_SELF_COLLISION
         body = p.loadURDF(
             spec.urdf.path,
             list(spec.base_pose.position),
@@ -186,7 +185,7 @@ def _load_robot(spec: RobotSpec, client: int) -> RobotModel:
         )
     else:
         assert spec.shape is not None
-        body = _create_primitive(spec.shape, spec.base_pose, True, spec.color, client)
+        body = _create_primitive(spec.shape, spec.base_pose, True, client)
 
     link_index: dict[str, int] = {"base": BASE_LINK}
     joint_index: dict[str, int] = {}
@@ -216,7 +215,7 @@ def _load_robot(spec: RobotSpec, client: int) -> RobotModel:
 
     platform = None
     if spec.platform is not None:
-        platform = _create_primitive(spec.platform, spec.base_pose, True, spec.color, client)
+        platform = _create_primitive(spec.platform, spec.base_pose, True, client)
         p.setCollisionFilterGroupMask(
             platform, BASE_LINK, ROBOT_GROUP, _ROBOT_MASK, physicsClientId=client
         )
