@@ -476,13 +476,6 @@ def _check_version(data: Mapping, kind: str) -> None:
         raise WireFormatError(f"expected a {kind}, got a {data.get('kind')!r}")
 
 
-def path_cost(actions: Sequence[ActionRef], domain_sizes: Mapping[str, int]) -> float:
-    """The refinement-cost estimate ``c`` of a path's unrefined actions: the product of their
-    generator domain sizes (schema -> size, e.g. ``common.pick_place.domain_size``), as the p/c
-    priority uses it (the paper: 4 grasps x 5 trajectories = 20 for one pick)."""
-    return float(math.prod(domain_sizes[a.schema] for a in actions))
-
-
 def probabilities_sum_to_one(probabilities: Sequence[float], tol: float = 1e-6) -> bool:
     """Whether outcome probabilities are each in (0, 1] and sum to 1 within ``tol``."""
     return all(0.0 < p <= 1.0 for p in probabilities) and math.isclose(

@@ -10,8 +10,10 @@ One turn of the loop:
 1. collect the plans the background solver finished (``coordinator.planner``) and graft them;
 2. hand a job to every idle worker: the frontier node (a node whose action is not refined yet)
    whose best goal-ending RTL path has the largest ``p / c`` (``order="pc"``; ``p`` includes the
-   probability of reaching the node, ``c`` is the product of the generator domain sizes of the
-   path's unrefined actions, divided again by one plus the node's failed tries), or a random node
+   probability of reaching the node, ``c`` is the sum (``cost="sum"``) or the product
+   (``cost="product"``) of the generator domain sizes of the path's unrefined actions, see
+   :mod:`common.path_cost`; the ratio is divided again by one plus the node's failed tries), or
+   a random node
    and a random path (``order="random"``, the paper's baseline). The job is the path's unrefined
    suffix from the node's concrete state; the node is **leased** to it, so no other job refines
    from it until the answer comes or the job is lost, and jobs never overlap: each starts at a
@@ -47,6 +49,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
+from common.path_cost import cost_model
 from common.refinement import Budget, PathStep, RefinementJob, RefinementResult
 from coordinator.abstract_model import AbstractModel
 from coordinator.events import JobDone, JobLost
@@ -79,6 +82,8 @@ class SolveOptions:
     """How a solve runs (the ``stamp solve`` flags and the loop's parameters).
 
     - ``order``: ``pc`` (largest ``p / c`` first) or ``random`` (the paper's baseline);
+    - ``cost``: how ``c`` combines a path's domain sizes, ``sum`` or ``product``
+      (:mod:`common.path_cost`);
     - ``abstraction``: ``eager`` or ``lazy`` replanning (see the module docstring);
     - ``explore``: the exploration probability per failed try of a node;
     - ``max_depth``: the depth bound of the unrolled policy tree;
@@ -90,6 +95,7 @@ class SolveOptions:
     time_limit: float = 300.0
     target_coverage: float = 1.0
     order: Literal["pc", "random"] = "pc"
+    cost: Literal["sum", "product"] = "sum"
     abstraction: Literal["eager", "lazy"] = "eager"
     explore: float = 0.1
     max_depth: int = 64
@@ -101,6 +107,7 @@ class SolveOptions:
     def __post_init__(self) -> None:
         if self.order not in ("pc", "random"):
             raise ValueError(f"order must be pc or random, not {self.order!r}")
+        cost_model(self.cost)  # ValueError naming the known models
         if self.abstraction not in ("eager", "lazy"):
             raise ValueError(f"abstraction must be eager or lazy, not {self.abstraction!r}")
         if not 0.0 <= self.target_coverage <= 1.0:
@@ -205,7 +212,8 @@ class HPlan:
     def _evaluator(self, plan_id: int) -> PlanEvaluator:
         ev = self._evaluators.get(plan_id)
         if ev is None:
-            ev = self._evaluators[plan_id] = PlanEvaluator(self.model, self.prg.plan(plan_id))
+            ev = self._evaluators[plan_id] = PlanEvaluator(self.model, self.prg.plan(plan_id),
+                                                             cost_model(self.options.cost))
         return ev
 
     def _depth_left(self, depth: int) -> int:
@@ -576,6 +584,7 @@ class HPlan:
             "params": dict(self.instance.params),
             "seed": self.options.seed,
             "order": self.options.order,
+            "cost": self.options.cost,
             "coverage": snap.coverage,
             "goal_probability": snap.goal_probability,
             "refined_paths": snap.refined_paths,

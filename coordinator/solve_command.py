@@ -103,7 +103,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 
     options = SolveOptions(seed=args.seed, time_limit=args.time_limit,
                            target_coverage=args.target_coverage, order=args.order,
-                           abstraction=args.abstraction)
+                           cost=args.cost, abstraction=args.abstraction)
     summary, solve = run_solve(instance, options, workers=args.workers,
                                connect=args.connect or (), listen=args.listen or (),
                                progress=ProgressLine(quiet=args.quiet))
@@ -195,6 +195,9 @@ def add_solve_commands(sub: argparse._SubParsersAction) -> None:
                        help="stop once coverage reaches X (default 1.0)")
     solve.add_argument("--order", choices=("pc", "random"), default="pc",
                        help="refine paths by largest p/c (default) or at random (the baseline)")
+    solve.add_argument("--cost", choices=("sum", "product"), default="sum",
+                       help="c of p/c: the sum (default) or the product of the generator "
+                            "domain sizes of a path's unrefined actions")
     solve.add_argument("--abstraction", choices=("eager", "lazy"), default="eager",
                        help="replan on new failure facts at once (default) or when no "
                             "refinement job is left")

@@ -109,7 +109,9 @@ FailScript = Callable[[ActionRef, int], tuple[str, ...] | None]
 
 
 def fake_refine(job: RefinementJob, fail: FailScript, tries: dict[str, int],
-                max_steps: int | None = None) -> RefinementResult:
+                max_steps: int | None = None,
+                named: Callable[[ActionRef], tuple[GroundOutcome, ...]] = outcomes,
+                ) -> RefinementResult:
     atoms = atoms_of(job.start)
     concs = []
     for depth, step in enumerate(job.steps):
@@ -123,7 +125,7 @@ def fake_refine(job: RefinementJob, fail: FailScript, tries: dict[str, int],
                                     RefinementFailure(depth, facts, "scripted failure"))
         outs = tuple(
             OutcomeState(o.name, o.probability, o.effect, state_of(o.effect.apply(atoms)))
-            for o in outcomes(step.action)
+            for o in named(step.action)
         )
         concs.append(ActionConcretization(step.action, (), (Segment(((0.0,), (0.0,))),), outs))
         atoms = list(next(o for o in outs if o.name == step.outcome).effect.apply(atoms))
@@ -145,6 +147,8 @@ class FakeDispatcher:
     """Applied to each answer until it returns something: the first answer it changes is sent
     in its place (and, for a changed attempt, the job is then lost, as the pool does when the
     real answer never comes)."""
+    outcomes: Callable[[ActionRef], tuple[GroundOutcome, ...]] = outcomes
+    """The problem's named outcomes (the toy domain's by default)."""
     in_flight: dict[str, tuple[str, RefinementJob]] = field(default_factory=dict)
     submitted: list[RefinementJob] = field(default_factory=list)
     tries: dict[str, int] = field(default_factory=dict)
@@ -183,7 +187,7 @@ class FakeDispatcher:
             if self.rng.random() < self.lose_probability:
                 out.append(JobLost(worker, job, "fake loss"))
                 continue
-            result = fake_refine(job, self.fail, self.tries, self.max_steps)
+            result = fake_refine(job, self.fail, self.tries, self.max_steps, self.outcomes)
             changed = None if self.corrupt is None or not job.steps else self.corrupt(result)
             if changed is None:
                 out.append(JobDone(worker, result))

@@ -14,6 +14,7 @@ import sys
 import pytest
 
 from common.concrete_state import ConcreteState, RobotConfig
+from common.path_cost import PRODUCT, SUM, path_cost
 from common.pick_place import (
     PICK,
     PLACE,
@@ -35,7 +36,6 @@ from common.refinement import (
     RefinementResult,
     Segment,
     WireFormatError,
-    path_cost,
     probabilities_sum_to_one,
 )
 from common.scene import Scene, panda_robot
@@ -259,8 +259,10 @@ def test_pick_of_a_delicate_can_has_two_outcomes_summing_to_one():
 def test_domain_sizes_give_the_path_cost_estimate():
     pick, place = ActionRef("pick", ("c", "g", "t")), ActionRef("place", ("c", "p", "t"))
     assert domain_size(pick) == PICK.domain_size == 12
-    assert path_cost([pick, place], {"pick": domain_size(pick), "place": domain_size(place)}) \
-        == PICK.domain_size * PLACE.domain_size
+    sizes = {"pick": domain_size(pick), "place": domain_size(place)}
+    assert path_cost([pick, place], sizes, PRODUCT) == PICK.domain_size * PLACE.domain_size
+    assert path_cost([pick, place], sizes, SUM) == PICK.domain_size + PLACE.domain_size
+    assert path_cost([pick, place], sizes) == path_cost([pick, place], sizes, SUM)
     with pytest.raises(ValueError):
         PICK.bind(ActionRef("pick", ("c",)))
 
