@@ -47,6 +47,9 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     if policy is None:
         return EXIT_BAD_INPUT
     try:
+        from workers.quiet_import import import_pybullet
+
+        import_pybullet()
         from workers.replay import SceneLoadError
         from workers.validate import validate_policy
     except ImportError as exc:
@@ -74,6 +77,9 @@ def _cmd_render(args: argparse.Namespace) -> int:
     if policy is None:
         return EXIT_BAD_INPUT
     try:
+        from workers.quiet_import import import_pybullet
+
+        import_pybullet()
         from workers.render import Camera, RenderError, default_camera, render_branch
         from workers.replay import SceneLoadError
     except ImportError as exc:

@@ -52,6 +52,7 @@ def test_validate_text_output(policy_file):
     assert run.returncode == 0
     lines = dict(line.split(None, 1) for line in run.stdout.splitlines())
     assert lines["valid"] == "true" and lines["paths_checked"] == "2"
+    assert "pybullet build time" not in run.stderr + run.stdout  # the simulator's banner
 
 
 def test_validate_rejects_a_tampered_file_with_exit_code_1(policy_file, tmp_path):
@@ -104,6 +105,7 @@ def test_render_writes_a_gif(policy_file, tmp_path):
                  "--size", "64x48", "--max-frames", "6")
     assert run.returncode == 0, run.stderr
     assert out.read_bytes().startswith(b"GIF8")
+    assert "pybullet build time" not in run.stderr + run.stdout
     assert "n0 -ok-> n1 -ok-> n3" in run.stdout
 
 

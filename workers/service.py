@@ -37,7 +37,6 @@ off stderr while it is imported, and nanobind's exit-time leak report is silence
 from __future__ import annotations
 
 import argparse
-import contextlib
 import logging
 import os
 import queue
@@ -47,7 +46,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 
 import msgpack
 import zenoh
@@ -67,6 +66,7 @@ from common.transport import (
     new_worker_id,
     session_config,
 )
+from workers.quiet_import import import_pybullet
 from workers.refine_path import JobError, refine_path
 from workers.world_cache import UnknownDomainError, WorldCache, known_refiners
 
@@ -135,37 +135,17 @@ def handle_job(payload: bytes, world_cache: WorldCache) -> RefinementResult | No
                             time.perf_counter() - started)
 
 
-@contextlib.contextmanager
-def _quiet_stderr() -> Iterator[None]:
-    """Point file descriptor 2 at /dev/null for the duration (C-level prints included)."""
-    sys.stderr.flush()
-    try:
-        saved = os.dup(2)
-    except OSError:
-        yield
-        return
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 2)
-    os.close(devnull)
-    try:
-        yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-
-
 def warm_up() -> tuple[str, ...]:
     """Import the simulator and every known refiner library now, so that the first job does not
     pay for it; return the names of the libraries that imported. A library that fails to import
     is logged and left out (a job naming it gets a worker error)."""
     import importlib
 
-    with _quiet_stderr():  # "pybullet build time: ..." is printed from C at import
-        try:
-            import pybullet  # noqa: F401
-        except ImportError as exc:
-            log.warning("PyBullet is not installed (pip install 'stamp[worker]'): %s", exc)
-            return ()
+    try:
+        import_pybullet()
+    except ImportError as exc:
+        log.warning("PyBullet is not installed (pip install 'stamp[worker]'): %s", exc)
+        return ()
     from workers import ompl_support
 
     ompl_support.set_ompl_log_level("error")
