@@ -63,7 +63,10 @@ from the start: ``2^K`` RTL paths, of probabilities ``p^a (1-p)^b``, with no dis
 because the layout (:func:`.layout.generate_clear_layout`) stands every can at least 12 cm from
 every other and away from the drop zone, so no grasp is obstructed. The other ``n_cans - K``
 cans are sturdy clutter. The side area for this task is beside the bin, and a place there or in
-the bin uses packed slots (:mod:`.refiners`): the bin takes six cans that way.
+the bin uses packed slots (:mod:`.refiners`): the bin takes eight cans that way, at its corners
+and edges (its middle stays empty so that the fingers can get in, see
+:data:`.layout.BIN_SLOTS`). That caps K at 8, since every can goes to the bin on the branch
+where every grasp crushes its can.
 
 - Goal ``(and (handempty) (cleared delicate1) ...)``: ``(cleared ?c)`` holds for a can to clear
   (static ``(to-clear ?c)``) once a place has put it aside or in the bin, until it is picked
@@ -74,7 +77,8 @@ the bin uses packed slots (:mod:`.refiners`): the bin takes six cans that way.
   sees one can's cost) proves every interleaving optimal. The clutter cans are
   ``(bystander ?c)``: picked only while a failure fact says they obstruct something. States
   expanded for clear-delicate-6 seed 1: 436 (0.1 s); 752 without the bystander condition,
-  10018 (1.9 s) without the order, 31244 (7.2 s) without both.
+  10018 (1.9 s) without the order, 31244 (7.2 s) without both. With the order and the
+  bystanders, clear-delicate-7 expands 1063 (0.3 s) and clear-delicate-8 2495 (0.9 s).
 - The policy file's goal (:func:`clear_goal`): the atoms above at goal leaves, the hand empty,
   and each can to clear inside the **drop zone**, a box around the side area and the bin
   (:data:`.layout.DROP_LOW` .. :data:`.layout.DROP_HIGH`). Which of the two a can must be in
@@ -87,10 +91,14 @@ added: same atoms, same actions, same policies.
 
 Parameters: ``n_cans`` (pick: 4-30, default 15; clear: K-30), ``crush_probability`` (in (0, 1),
 default 0.5), ``delicate_fraction`` (pick: of the non-target cans, in [0, 1], default 0.3),
-``task`` (``pick`` or ``clear``), ``n_clear`` (clear: K, 1-6, default 5). Named problems:
+``task`` (``pick`` or ``clear``), ``n_clear`` (clear: K, 1-8, default 5). Named problems:
 ``cluttered-15``, ``cluttered-20``, ``cluttered-25`` (p = 0.5), and ``-p0.1`` / ``-p0.9``
-variants of each; ``clear-delicate-4``, ``-5``, ``-6`` (p = 0.9, two clutter cans) and their
-``-p0.5`` variants. The seed picks the layout.
+variants of each; ``clear-delicate-4``, ``-5``, ``-6``, ``-7``, ``-8`` (p = 0.9, two clutter
+cans; 16 to 256 RTL paths) and the ``-p0.5`` variants of -4 to -6. At 7 and 8 cans with
+p = 0.5, a job that starts by dropping the seventh or eighth crushed can in the bin cannot go
+back to another grasp, and its random finger angles miss the bin's last slots often enough to
+lose a path or a few in some seeds (see :data:`.refiners.SLOT_CANDIDATES`), so there are no
+named problems for them (``--set`` still builds them). The seed picks the layout.
 """
 
 from __future__ import annotations
@@ -161,7 +169,8 @@ PROBLEMS = tuple(
         f"bin, else aside), {CLEAR_CLUTTER} sturdy ones standing around; 2^{k} RTL paths",
     )
     for suffix, p in (("", 0.9), ("-p0.5", 0.5))
-    for k in (4, 5, 6)
+    for k in (4, 5, 6, 7, 8)
+    if p == 0.9 or k <= 6
 )
 """The named problems; the first, ``cluttered-15``, is the default."""
 

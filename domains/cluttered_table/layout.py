@@ -37,9 +37,11 @@ neighbours), and all of them at least :data:`DROP_CLEARANCE` from the **drop zon
 (:data:`DROP_LOW` .. :data:`DROP_HIGH`): the bin and, beside it on the table, the clear side
 area (:data:`CLEAR_SIDE_LOW` .. :data:`CLEAR_SIDE_HIGH`). The rest (``can1`` ..) are sturdy
 clutter anywhere else on the table under the same spacing. Cans set down in the side area or
-dropped in the bin go to fixed **slots** (:data:`CLEAR_SIDE_SLOTS`, :data:`BIN_SLOTS`, nine
-each, see ``domains.cluttered_table.refiners``): the bin takes six cans only when they are
-packed (random free poses jam it after four or five), and a box around the whole drop zone is
+dropped in the bin go to fixed **slots** (:data:`CLEAR_SIDE_SLOTS`, nine; :data:`BIN_SLOTS`,
+eight, see ``domains.cluttered_table.refiners``): the bin takes eight cans only when they are
+packed (random free poses jam it after four or five), and only with its middle left empty for
+the fingers. So there are at most :data:`MAX_CLEAR` = 8 cans to clear: on the branch where
+every grasp crushes its can, all of them go to the bin. A box around the whole drop zone is
 a goal condition that holds on every branch, wherever a can went.
 """
 
@@ -83,8 +85,11 @@ SIDE_HIGH = (0.52, 0.54)
 MAX_DRAWS = 200_000
 """Clutter positions drawn before a layout is given up (never reached up to 30 cans)."""
 
-MAX_CLEAR = 6
-"""Most delicate cans of a clear layout (the bin's slots take nine, six with room to spare)."""
+MAX_CLEAR = 8
+"""Most delicate cans of a clear layout: as many as the bin has slots (:data:`BIN_SLOTS`), since
+they all go to the bin when every grasp crushes its can. The table is not the limit. Eight
+cans to clear and two clutter cans fit at the spacing rules below for every seed from 1 to 50
+(nine would too)."""
 CLEAR_REACH = (0.42, 0.72)
 """Range of the distance (m) from the robot's base to a can to clear's centre."""
 CLEAR_SPACING = 0.12
@@ -99,10 +104,26 @@ SLOT_SPACING = 0.065
 """Distance (m) between neighbouring slots of the bin (5 mm between two cans' surfaces)."""
 BIN_SLOTS = tuple(
     (round(BIN_CENTER[0] + i * SLOT_SPACING, 4), round(BIN_CENTER[1] + j * SLOT_SPACING, 4))
-    for i, j in ((-1, -1), (-1, 1), (1, -1), (1, 1), (-1, 0), (1, 0), (0, -1), (0, 1), (0, 0))
+    for i, j in ((-1, -1), (-1, 1), (1, -1), (1, 1), (-1, 0), (1, 0), (0, -1), (0, 1))
 )
-"""Can centres (x, y) in the bin a dropped can is put at, in the order they are tried (corners,
-then edges, then the middle, so that the first cans leave room for the next)."""
+"""Can centres (x, y) in the bin a dropped can is put at, in the order they are tried: the four
+corners, then the four edges. The middle of the 3 x 3 grid is not a slot, and that is why the
+bin takes eight cans and not nine.
+
+The reason is the fingers. A top grasp's open fingers reach about 2.5 cm past the held can's
+surface, on both sides of the line they close along. Their tips are below the tops of the cans
+around it, and slots are only 5 mm apart, so that line must run over empty floor or over a wall
+on both sides (the fingertips pass above the bin's walls). A corner, placed first, has no
+neighbour. An edge comes after the corners and has one on each side along the wall, so its
+fingers must close across it: one over the wall, one over the middle. The middle is therefore
+every edge can's way in, whichever edges are full, and must stay empty. A can in the middle
+would close off the edges still empty. Measured on clear-delicate-8 seed 1 (every grasp
+crushing its can): with four corners and two edges full, a can is set at a third edge for
+finger lines within about 20 degrees of the axis through the middle, and for no other. With
+the middle as a ninth slot, tried last, a can could land there after an edge had been skipped,
+and the eighth can then had nowhere to go. That path's refinement from the root timed out in
+1 of 12 tries (layout seeds 1-3, job seeds 0-3), and in 4 of the other 11 a can fell back to a
+free pose off the slots."""
 CLEAR_SIDE_SLOTS = tuple(
     (x, y) for x, y in ((0.42, -0.04), (0.42, -0.20), (0.58, -0.04), (0.58, -0.20),
                         (0.42, -0.12), (0.58, -0.12), (0.50, -0.04), (0.50, -0.20),

@@ -19,7 +19,8 @@ place refiner of ``workers.pick_place`` on a region that leaves the centre
 a neighbour is followed by one that misses it), then free poses anywhere in the pose's region.
 A slot is free when no can's centre is within :data:`SLOT_FREE_DISTANCE` of it, so an occupied
 slot is never tried (and never names its occupant as an obstruction). Packed slots are what let
-the bin take six cans; random free poses jam it after four or five.
+the bin take eight cans (corners, then edges, the middle kept free for the fingers: see
+``layout.BIN_SLOTS``); random free poses jam it after four or five.
 
 ``params`` is ``PickPlaceParams.to_plain()`` plus ``"model"``: the instance's
 :class:`~domains.cluttered_table.model.Model` as plain data, and optionally ``"slots"``:
@@ -50,8 +51,25 @@ SECTOR_STRATA = 4
 headings are uniform in the sector."""
 SLOT_JITTER = 0.001
 """Metres a can's centre may be off its slot's (in x and in y)."""
-SLOT_CANDIDATES = 2
-"""Candidates drawn from one free slot before the next free slot is tried."""
+SLOT_CANDIDATES = 4
+"""Candidates drawn from one free slot before the next free slot is tried. A candidate's yaw is
+random (``workers.pick_place`` draws it), and a can at an edge slot of a filling bin fits only
+for finger lines within about 20 degrees of the axis through the middle
+(``layout.BIN_SLOTS``). Measured on clear-delicate-8 seed 1, where every grasp crushes its can:
+3 of 30 candidates at an edge fit for the seventh and eighth cans, about half for the fifth.
+Refining that path from the root (layout seeds 1-3, job seeds 0-3, the eight slots): with 2
+candidates, 12 of 12 tries took 0.7-8.2 s, and in 8 a can fell back to a free pose. With 4,
+they took 0.7-2.2 s and every can was at a slot. The job's budget is 8 candidates an action.
+
+The limit: a job whose first step is the place of a seventh or eighth crushed can cannot
+backtrack into a new grasp. Its 8 random yaws then all miss with probability about 0.3, and
+the refiner's obstruction facts make that branch a dead end. At p = 0.9 the p/c order refines
+those places inside longer jobs, and clear-delicate-7 and -8 are covered in full (seeds 1-5).
+At p = 0.5 such jobs do come: clear-delicate-7-p0.5 lost 1-2 of 128 paths in 2 of seeds 1-5,
+and -8-p0.5 lost 1-4 of 256 in 3. Choosing the yaw would fix it, but ``workers.pick_place``
+has no hook for a place's poses. Yaws with the finger line within 15 degrees of the slot's
+open axis (a measurement-only patch) fit in 26-27 of 30 candidates, against 4-5 of 30 for
+random yaws."""
 SLOT_FREE_DISTANCE = 2 * CAN_RADIUS + 2 * SLOT_JITTER + 0.001
 """A slot is free when every free can's centre is at least this far from it (x-y)."""
 PLACEMENT_MARGIN = 0.005

@@ -58,7 +58,9 @@ def test_domain_is_found_through_the_registry():
     names = [p.name for p in domain.problems]
     assert names[0] == "cluttered-15"
     assert {"cluttered-15", "cluttered-20", "cluttered-25", "cluttered-15-p0.9"} <= set(names)
-    assert {f"clear-delicate-{k}{s}" for k in (4, 5, 6) for s in ("", "-p0.5")} <= set(names)
+    assert {f"clear-delicate-{k}" for k in (4, 5, 6, 7, 8)} <= set(names)
+    assert {f"clear-delicate-{k}-p0.5" for k in (4, 5, 6)} <= set(names)
+    assert not {"clear-delicate-7-p0.5", "clear-delicate-8-p0.5"} & set(names)
     assert [p.name for p in domain.parameters] == ["n_cans", "crush_probability",
                                                   "delicate_fraction", "task", "n_clear"]
 
@@ -384,7 +386,9 @@ def _all(name):
 
 @pytest.mark.parametrize("problem, k, p", [("clear-delicate-4", 4, 0.9),
                                            ("clear-delicate-5", 5, 0.9),
-                                           ("clear-delicate-6-p0.5", 6, 0.5)])
+                                           ("clear-delicate-6-p0.5", 6, 0.5),
+                                           ("clear-delicate-7", 7, 0.9),
+                                           ("clear-delicate-8", 8, 0.9)])
 def test_clear_problems_resolve_to_their_parameters(problem, k, p):
     name, params = DOMAIN.resolve_params(problem)
     assert name == problem and params["task"] == "clear" and params["n_clear"] == k
@@ -412,7 +416,7 @@ def test_pick_instances_keep_their_keys():
 
 
 @pytest.mark.parametrize("problem, setting, parameter", [
-    ("clear-delicate-5", "n_clear=7", "n_clear"),
+    ("clear-delicate-5", "n_clear=9", "n_clear"),
     ("clear-delicate-5", "n_clear=0", "n_clear"),
     ("clear-delicate-5", "n_cans=4", "n_cans"),
     ("clear-delicate-5", "task=sort", "task"),
@@ -422,11 +426,19 @@ def test_bad_clear_values_name_the_parameter(problem, setting, parameter):
         DOMAIN.build(problem, parse_overrides([setting]))
 
 
-@settings(max_examples=60, deadline=None)
-@given(k=st.integers(1, layout.MAX_CLEAR), extra=st.integers(0, 4), seed=st.integers(0, 10**6))
-def test_clear_layouts_are_deterministic_and_leave_every_can_free(k, extra, seed):
-    lay = layout.generate_clear_layout(k, k + extra, seed)
-    assert lay == layout.generate_clear_layout(k, k + extra, seed)
+def test_n_clear_above_eight_names_the_parameter_and_the_limit():
+    """Eight is what the bin's slots take (corners and edges, see ``layout.BIN_SLOTS``)."""
+    assert layout.MAX_CLEAR == 8
+    with pytest.raises(DomainError, match=r"^parameter 'n_clear': 9 is not in 1\.\.8$"):
+        DOMAIN.build("clear-delicate-8", parse_overrides(["n_clear=9"]))
+    with pytest.raises(layout.LayoutError, match="1 to 8 delicate cans, not 9"):
+        layout.generate_clear_layout(9, 11, 1)
+    (n_clear,) = [pp for pp in DOMAIN.parameters if pp.name == "n_clear"]
+    assert "1-8" in n_clear.description
+
+
+def _assert_clear_layout_rules(lay, k, extra):
+    """The clear layout's rules (``layout`` module docstring) hold for ``lay``."""
     assert lay.target is None and lay.neighbours == ()
     assert lay.delicate == tuple(f"delicate{i}" for i in range(1, k + 1))
     assert lay.names == lay.delicate + tuple(f"can{i}" for i in range(1, extra + 1))
@@ -443,6 +455,24 @@ def test_clear_layouts_are_deterministic_and_leave_every_can_free(k, extra, seed
             assert layout.CLEAR_REACH[0] - 1e-3 <= math.hypot(x, y) <= layout.CLEAR_REACH[1] + 1e-3
 
 
+@settings(max_examples=60, deadline=None)
+@given(k=st.integers(1, layout.MAX_CLEAR), extra=st.integers(0, 4), seed=st.integers(0, 10**6))
+def test_clear_layouts_are_deterministic_and_leave_every_can_free(k, extra, seed):
+    lay = layout.generate_clear_layout(k, k + extra, seed)
+    assert lay == layout.generate_clear_layout(k, k + extra, seed)
+    _assert_clear_layout_rules(lay, k, extra)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5])
+def test_eight_cans_to_clear_fit_at_the_usual_spacing(seed):
+    """clear-delicate-8's layouts (seeds 1-5, the ones solved end to end): eight cans 12 cm apart
+    within reach, clear of the drop zone, and the two clutter cans as well."""
+    instance = DOMAIN.build("clear-delicate-8", seed=seed)
+    lay = layout.generate_clear_layout(8, 8 + 2, seed)
+    assert instance.scene.movable_names == lay.names
+    _assert_clear_layout_rules(lay, 8, 2)
+
+
 def test_clear_layouts_differ_by_seed_and_reject_too_many_cans():
     assert layout.generate_clear_layout(5, 7, 1) != layout.generate_clear_layout(5, 7, 2)
     with pytest.raises(layout.LayoutError):
@@ -453,8 +483,8 @@ def test_clear_layouts_differ_by_seed_and_reject_too_many_cans():
 
 def test_slots_hold_cans_apart_inside_the_drop_zone():
     bin_low = (BIN_CENTER[0] - BIN_INNER_HALF, BIN_CENTER[1] - BIN_INNER_HALF)
+    assert len(layout.BIN_SLOTS) == layout.MAX_CLEAR == 8 and len(layout.CLEAR_SIDE_SLOTS) == 9
     for slots in (layout.BIN_SLOTS, layout.CLEAR_SIDE_SLOTS):
-        assert len(slots) == 9
         for a, b in itertools.combinations(slots, 2):
             assert math.dist(a, b) >= 2 * CAN_RADIUS + 0.004
         for x, y in slots:
@@ -467,6 +497,28 @@ def test_slots_hold_cans_apart_inside_the_drop_zone():
         assert layout.CLEAR_SIDE_LOW[0] + CAN_RADIUS < x < layout.CLEAR_SIDE_HIGH[0] - CAN_RADIUS
         assert layout.CLEAR_SIDE_LOW[1] + CAN_RADIUS < y < layout.CLEAR_SIDE_HIGH[1] - CAN_RADIUS
         assert y - CAN_RADIUS > BIN_CENTER[1] + BIN_INNER_HALF + 0.01
+
+
+def test_every_bin_slot_leaves_the_fingers_a_way_in():
+    """Slots are too close for a finger between two cans, so a can goes in with its fingers on an
+    axis whose two neighbouring spots are empty (a wall or the middle). In the order the slots
+    are tried, each slot has such an axis when its turn comes. Every edge keeps its axis through
+    the middle however full the bin is, because the middle is no slot."""
+    slots, step = layout.BIN_SLOTS, layout.SLOT_SPACING
+
+    def way_in(slot, full):
+        return [(ux, uy) for ux, uy in ((1, 0), (0, 1))
+                if all(math.dist((slot[0] + s * step * ux, slot[1] + s * step * uy), f) > 0.01
+                       for s in (1, -1) for f in full)]
+
+    assert all(math.dist(BIN_CENTER, slot) > step / 2 for slot in slots)  # no middle slot
+    for i, slot in enumerate(slots):
+        assert way_in(slot, slots[:i]), slot
+    edges = [slot for slot in slots if min(abs(slot[0] - BIN_CENTER[0]),
+                                           abs(slot[1] - BIN_CENTER[1])) < 1e-6]
+    assert len(edges) == 4 and set(slots[:4]).isdisjoint(edges)  # the corners first
+    for edge in edges:
+        assert way_in(edge, [slot for slot in slots if slot != edge])
 
 
 def test_clear_ppddl_grounds_with_a_positive_goal_and_a_fixed_order():
@@ -491,20 +543,24 @@ def test_pick_instances_have_no_clear_fluents():
 @pytest.mark.parametrize("problem, k, p", [("clear-delicate-4", 4, 0.9),
                                            ("clear-delicate-5", 5, 0.9),
                                            ("clear-delicate-6", 6, 0.9),
-                                           ("clear-delicate-5-p0.5", 5, 0.5)])
+                                           ("clear-delicate-5-p0.5", 5, 0.5),
+                                           ("clear-delicate-7", 7, 0.9),
+                                           ("clear-delicate-8", 8, 0.9),
+                                           ("clear-delicate-6-p0.5", 6, 0.5)])
 def test_clear_policy_has_goal_probability_one_and_two_to_the_k_paths(problem, k, p):
     from coordinator.abstract_model import AbstractModel
     from coordinator.plan_eval import PlanEvaluator
 
     instance = DOMAIN.build(problem, seed=1)
     m = AbstractModel(instance)
-    started = time.perf_counter()
     plan = m.solve(m.init, None)
-    assert time.perf_counter() - started < 2.0  # no search over the orders of the cans
     evaluation = PlanEvaluator(m, plan).evaluate(m.init, None, 64)
     assert evaluation.goal_probability == pytest.approx(1.0)
     assert evaluation.paths == 2 ** k
     result = LAOStar(m.task).solve(m.init)
+    # No search over the orders of the cans: 436 states at K = 6, 2495 at K = 8; 31244 at K = 6
+    # without the order.
+    assert result.states_expanded < 12 * 2 ** k
     assert result.expected_cost == pytest.approx(k * (2 + 2 * p))  # pick, then side 1 or bin 3
     assert len(plan.policy) == 3 * (2 ** k - 1)  # a pick and two places per branching
     for follow, pose in ((_all("crushed"), "pose_bin"), (_all("ok"), "pose_side")):
@@ -566,11 +622,14 @@ def test_free_slots_skip_occupied_ones_and_slot_params_pin_the_pose():
 
 
 @pytest.mark.parametrize("follow, pose", [("crushed", "pose_bin"), ("ok", "pose_side")])
-def test_six_cans_are_refined_into_the_bin_or_the_side_area(cache, follow, pose):
+@pytest.mark.parametrize("problem", ["clear-delicate-6", "clear-delicate-8"])
+def test_every_can_is_refined_into_the_bin_or_the_side_area(cache, problem, follow, pose):
+    """The paths where every grasp crushes its can (all into the bin, eight of them at K = 8) or
+    none does, refined from the root."""
     from coordinator.abstract_model import AbstractModel
     from workers.refine_path import refine_path
 
-    instance = DOMAIN.build("clear-delicate-6", seed=1)
+    instance = DOMAIN.build(problem, seed=1)
     steps, _ = _clear_path(AbstractModel(instance), _all(follow))
     result = refine_path(_job(instance, instance.start, steps, f"clear-{follow}", 1), cache)
     assert result.refined, result.failure
