@@ -9,14 +9,17 @@ joining it, real PyBullet and OMPL. Sections (``--sections``, default all):
   the paper's times (1,120 s and 36.7 s). ``time_s`` is the solve's own clock (from the moment
   the coordinator has its session and the workers are starting); ``wall_s`` adds process
   start-up.
-- **order**: the same problem and seed solved with ``--order pc`` and ``--order random``, one
-  after the other for each seed; t80, the time at which coverage first reaches 80% of its final
-  value, median per order; the ratio of the medians (target: at most 0.3), and also p/c's t80
-  against random's whole solve time and against its own (the paper's "80% within about 30% of
-  the total time"). The problem (``--order-problem``, default clear-delicate-6: six delicate
-  cans cleared off the table, 64 RTL paths of probability 0.9^a 0.1^b) is one whose paths differ
-  in probability; on the pick-a-target problems the tree has two to four paths and the serial
-  discovery of obstructions dominates, so the order hardly matters there.
+- **order**: each problem (``--order-problems``, default clear-delicate-6 and clear-delicate-8:
+  six or eight delicate cans cleared off the table, 64 or 256 RTL paths of probability
+  0.9^a 0.1^b) solved with ``--order pc`` under both cost models (``pc/sum``, the default, and
+  ``pc/product``) and with ``--order random``, interleaved per seed; t80, the time at which
+  coverage first reaches 80% of its final value, median per order, and its ratio to random's
+  (target: at most 0.3), also counted from each run's first covered path. Both orders must
+  first refine one whole path from the root (12 or 16 actions, serial): on clear-delicate-6 that
+  alone is about a third of random's t80, so no order can meet the target there; on
+  clear-delicate-8 the tree is four times wider for a first path a third longer. On the
+  pick-a-target problems the tree has two to four paths and the serial discovery of
+  obstructions dominates, so the order hardly matters there.
 - **scaling**: refinement throughput (refined actions per second) with 1 and with 2 workers on
   the same batch of jobs (RTL paths of a solved policy, refined again from the root with fresh
   seeds), submitted through the coordinator's worker pool so that workers never wait for work;
@@ -24,7 +27,7 @@ joining it, real PyBullet and OMPL. Sections (``--sections``, default all):
   and 2 workers on the same problem are reported as well.
 
 Output: the tables on stdout, ``bench/results/solve.md``, ``solve.json`` (every run) and
-``solve.png`` (coverage over time for both orders, with matplotlib).
+``solve.png`` (coverage over time for every order, with matplotlib).
 
 Usage: ``python bench/solve.py [--runs 5] [--workers 2] [--sections solve,order,scaling]``
 """
@@ -61,6 +64,11 @@ SCALING_TARGET = 1.8
 COVERAGE_FRACTION = 0.8
 
 
+def order_label(order: str, cost: str) -> str:
+    """An order as the tables name it: ``pc/sum``, ``pc/product`` or ``random``."""
+    return order if order == "random" else f"{order}/{cost}"
+
+
 @dataclass(frozen=True)
 class Run:
     """One solve: what it was and what it reported."""
@@ -80,6 +88,16 @@ class Run:
     jobs: int
     replans: int
     timeline: list
+    cost: str = "sum"
+    largest_frontier: int = 0
+
+    @property
+    def label(self) -> str:
+        return order_label(self.order, self.cost)
+
+    def first_coverage(self) -> float | None:
+        """When the first path was covered."""
+        return next((t for t, c in self.timeline if c > 0), None)
 
     def time_to(self, fraction: float) -> float | None:
         """When coverage first reached ``fraction`` of its final value."""
@@ -93,17 +111,19 @@ class Run:
 
 
 def solve_once(section: str, domain: str, problem: str, overrides: dict, seed: int, workers: int,
-               order: str, time_limit: float) -> tuple[Run, HPlan]:
+               order: str, time_limit: float, cost: str = "sum") -> tuple[Run, HPlan]:
     instance = get_domain(domain).build(problem, overrides, seed)
     started = time.perf_counter()
     summary, solve = run_solve(instance, SolveOptions(seed=seed, time_limit=time_limit,
-                                                      order=order), workers=workers)
+                                                      order=order, cost=cost), workers=workers)
+    frontier = max((ev.largest_frontier() for ev in solve._evaluators.values()), default=0)
     run = Run(section, domain, problem, seed, workers, order, summary["status"],
               summary["time_s"], time.perf_counter() - started, summary["coverage"],
               summary["goal_probability"], summary["refined_actions"],
-              summary["jobs"]["submitted"], summary["replans"], summary["timeline"])
-    log.info("%s %s seed %d %s x%d: %s in %.2f s (coverage %.3f)", section, problem, seed, order,
-             workers, run.status, run.time_s, run.coverage)
+              summary["jobs"]["submitted"], summary["replans"], summary["timeline"], cost,
+              frontier)
+    log.info("%s %s seed %d %s x%d: %s in %.2f s (coverage %.3f)", section, problem, seed,
+             run.label, workers, run.status, run.time_s, run.coverage)
     return run, solve
 
 
@@ -139,38 +159,56 @@ def section_solve(args) -> tuple[list[Run], str]:
     return runs, "\n".join(lines)
 
 
+ORDERS = (("pc", "sum"), ("pc", "product"), ("random", "sum"))
+"""The orders compared: p/c under each cost model of ``common.path_cost``, and random."""
+
+
 def section_order(args) -> tuple[list[Run], str]:
     overrides = dict(kv.split("=", 1) for kv in args.order_set)
-    runs = []
-    for seed in range(1, args.runs + 1):
-        for order in ("pc", "random"):
-            runs.append(solve_once("order", "cluttered_table", args.order_problem, overrides,
-                                   seed, args.workers, order, args.time_limit)[0])
-    lines = [f"Problem {args.order_problem} {' '.join(args.order_set)}, {args.workers} workers; "
-             f"time until coverage first reaches {COVERAGE_FRACTION:.0%} of its final value.", "",
+    runs, lines = [], []
+    for problem in args.order_problems.split(","):
+        rs = []
+        for seed in range(1, args.runs + 1):
+            for order, cost in ORDERS:  # interleaved, so that load drifts hit every order
+                rs.append(solve_once("order", "cluttered_table", problem, overrides, seed,
+                                     args.workers, order, args.time_limit, cost)[0])
+        runs += rs
+        lines += order_table(problem, rs, args) + [""]
+    return runs, "\n".join(lines).rstrip()
+
+
+def order_table(problem: str, runs: list[Run], args) -> list[str]:
+    """One problem's order comparison: t80 per order and its ratio to random's."""
+    labels = [order_label(o, c) for o, c in ORDERS]
+    lines = [f"### {problem} {' '.join(args.order_set)}", "",
+             f"{args.workers} workers; t80: time until coverage first reaches "
+             f"{COVERAGE_FRACTION:.0%} of its final value.", "",
              "| order | runs | solved | median first coverage s | median t80 s | median time_s "
-             "| median refined actions |",
-             "|---|---|---|---|---|---|---|"]
-    medians = {}
-    for order in ("pc", "random"):
-        rs = [r for r in runs if r.order == order]
-        medians[order] = median([r.time_to(COVERAGE_FRACTION) for r in rs])
-        first = median([next((t for t, c in r.timeline if c > 0), None) for r in rs])
-        lines.append(f"| {order} | {len(rs)} | {sum(r.status == 'solved' for r in rs)} | "
-                     f"{fmt(first)} | {fmt(medians[order])} | {fmt(median([r.time_s for r in rs]))} | "
-                     f"{fmt(median([r.refined_actions for r in rs]), 0)} |")
-    ratio = (medians["pc"] / medians["random"]
-             if medians["pc"] is not None and medians["random"] else None)
-    total = {o: median([r.time_s for r in runs if r.order == o]) for o in ("pc", "random")}
-    after_first = {o: median([r.time_to(COVERAGE_FRACTION) - next(t for t, c in r.timeline if c > 0)
-                              for r in runs if r.order == o and r.coverage > 0])
-                   for o in ("pc", "random")}
-    lines += ["", f"p/c t80 / random t80 = {fmt(ratio)} (target: at most {ORDER_TARGET})",
-              f"p/c t80 / random total time = {fmt(medians['pc'] / total['random'])}; "
-              f"p/c t80 / p/c total time = {fmt(medians['pc'] / total['pc'])}",
+             "| median refined actions | t80 / random t80 | largest frontier |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    t80 = {label: median([r.time_to(COVERAGE_FRACTION) for r in runs if r.label == label])
+           for label in labels}
+    for label in labels:
+        rs = [r for r in runs if r.label == label]
+        ratio = t80[label] / t80["random"] if t80[label] and t80["random"] else None
+        lines.append(f"| {label} | {len(rs)} | {sum(r.status == 'solved' for r in rs)} | "
+                     f"{fmt(median([r.first_coverage() for r in rs]))} | {fmt(t80[label])} | "
+                     f"{fmt(median([r.time_s for r in rs]))} | "
+                     f"{fmt(median([r.refined_actions for r in rs]), 0)} | {fmt(ratio)} | "
+                     f"{max((r.largest_frontier for r in rs), default=0)} |")
+    pc = [r for r in runs if r.label == "pc/sum" and r.coverage > 0]
+    rnd = [r for r in runs if r.label == "random" and r.coverage > 0]
+    after_first = {
+        name: median([r.time_to(COVERAGE_FRACTION) - r.first_coverage() for r in rs])
+        for name, rs in (("pc", pc), ("random", rnd))}
+    ratio = t80["pc/sum"] / t80["random"] if t80["pc/sum"] and t80["random"] else None
+    met = "met" if ratio is not None and ratio <= ORDER_TARGET else "NOT met"
+    lines += ["", f"pc/sum t80 / random t80 = {fmt(ratio)} (target: at most {ORDER_TARGET}: "
+                  f"{met})",
               f"counted from each run's first covered path (both orders must refine one whole "
-              f"path first): p/c / random = {fmt(after_first['pc'] / after_first['random'])}"]
-    return runs, "\n".join(lines)
+              f"path first): pc/sum / random = "
+              f"{fmt(after_first['pc'] / after_first['random'] if after_first['random'] else None)}"]
+    return lines
 
 
 def path_jobs(solve: HPlan, count: int) -> list[RefinementJob]:
@@ -240,7 +278,7 @@ def throughput(instance: ProblemInstance, jobs: list[RefinementJob], workers: in
 
 def section_scaling(args) -> tuple[list[dict], str]:
     overrides = dict(kv.split("=", 1) for kv in args.order_set)
-    base, solve = solve_once("scaling", "cluttered_table", args.order_problem, overrides, 1,
+    base, solve = solve_once("scaling", "cluttered_table", args.scaling_problem, overrides, 1,
                              args.workers, "pc", args.time_limit)
     jobs = path_jobs(solve, args.scaling_jobs)
     rows = []
@@ -253,13 +291,13 @@ def section_scaling(args) -> tuple[list[dict], str]:
     solves = []
     for seed in range(1, args.runs + 1):
         for workers in (1, 2):
-            solves.append(solve_once("scaling", "cluttered_table", args.order_problem, overrides,
+            solves.append(solve_once("scaling", "cluttered_table", args.scaling_problem, overrides,
                                      seed, workers, "pc", args.time_limit)[0])
     m = {w: median([r["actions_per_s"] for r in rows if r["workers"] == w]) for w in (1, 2)}
     ratios = [b["actions_per_s"] / a["actions_per_s"]
               for a, b in zip(rows[0::2], rows[1::2])]
     t = {w: median([r.time_s for r in solves if r.workers == w]) for w in (1, 2)}
-    lines = [f"Batch: {len(jobs)} jobs (RTL paths of {args.order_problem} seed 1 from the "
+    lines = [f"Batch: {len(jobs)} jobs (RTL paths of {args.scaling_problem} seed 1 from the "
              f"root), {sum(len(j.steps) for j in jobs)} actions.", "",
              "| workers | median refined actions/s | median solve time_s |", "|---|---|---|",
              f"| 1 | {fmt(m[1])} | {fmt(t[1])} |", f"| 2 | {fmt(m[2])} | {fmt(t[2])} |", "",
@@ -268,6 +306,9 @@ def section_scaling(args) -> tuple[list[dict], str]:
              f"{SCALING_TARGET})",
              f"solve time 1 worker / 2 workers: {fmt(t[1] / t[2] if t[2] else None)}"]
     return rows + [r.__dict__ for r in solves] + [base.__dict__], "\n".join(lines)
+
+
+COLORS = {"pc/sum": "tab:blue", "pc/product": "tab:green", "random": "tab:orange"}
 
 
 def plot(order_runs: list[Run], path: Path) -> bool:
@@ -283,8 +324,8 @@ def plot(order_runs: list[Run], path: Path) -> bool:
     for run in order_runs:
         ts = [t for t, _ in run.timeline]
         cs = [c for _, c in run.timeline]
-        ax.step(ts, cs, where="post", color="tab:blue" if run.order == "pc" else "tab:orange",
-                alpha=0.7, label=run.order)
+        ax.step(ts, cs, where="post", color=COLORS[run.label], alpha=0.7,
+                label=f"{run.problem} {run.label}")
     handles, labels = ax.get_legend_handles_labels()
     unique = dict(zip(labels, handles))
     ax.legend(unique.values(), unique.keys())
@@ -302,7 +343,9 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--time-limit", type=float, default=120.0)
     parser.add_argument("--sections", default="solve,order,scaling")
-    parser.add_argument("--order-problem", default="clear-delicate-6")
+    parser.add_argument("--order-problems", default="clear-delicate-6,clear-delicate-8",
+                        help="comma-separated problems of the order section")
+    parser.add_argument("--scaling-problem", default="clear-delicate-6")
     parser.add_argument("--order-set", nargs="*", default=[])
     parser.add_argument("--scaling-jobs", type=int, default=24)
     parser.add_argument("--out-dir", type=Path, default=ROOT / "bench" / "results")
