@@ -233,7 +233,11 @@ def test_named_outcomes_match_the_ppddl_in_every_state_the_policy_reaches(n, p, 
     # its neighbours), then a few more at random.
     real = [f"(obstructs {t} {c})" for t, _, _ in m.sectors
             for c in data.draw(st.sets(st.sampled_from(neighbours), min_size=1))]
-    pairs = [(t, c) for t in m.trajectories for c in m.cans if c != m.target]
+    # Never the can a trajectory moves: refinement does not report a can in its own way (and
+    # the solver spends minutes on such a state: (obstructs traj_pick_can4 can4), n=12, seed
+    # 8693, with four other extra facts).
+    pairs = [(t, c) for t in m.trajectories for c in m.cans
+             if c != m.target and not t.endswith(f"_{c}")]
     extra = [f"(obstructs {t} {c})"
              for t, c in data.draw(st.lists(st.sampled_from(pairs), max_size=5, unique=True))]
     solver = LAOStar(task)
