@@ -16,8 +16,9 @@ dropped). A node's frontier is built from its successors' (extend every candidat
 node's action), and its best ``p / c`` path is the frontier's best candidate: exact, because the
 path maximising ``p / c`` is never dominated. Under the product the ratio factorises along the
 path, so one candidate per node is kept; under the sum the frontier holds one candidate per
-distinct cost at most, thinned to the :data:`MAX_FRONTIER` best ratios beyond that (never
-reached on the shipped domains: ``bench/solve.py`` reports the largest frontier).
+distinct cost at most, thinned to the :data:`MAX_FRONTIER` best ratios beyond that (an
+approximation; ``bench/solve.py`` reports the largest frontier: 1 on the clear-delicate
+problems, where every path below a node has the same length).
 """
 
 from __future__ import annotations
