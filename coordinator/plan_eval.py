@@ -194,14 +194,6 @@ class PlanEvaluator:
                     rng: random.Random) -> list[PathStepRef]:
         """A goal-ending RTL path drawn at random (the paper's random-order baseline): at each
         step, a uniformly random outcome among those from which the goal is reachable."""
-
-        def pick(ev: Evaluation, outcomes, evs) -> int | None:
-            live = [i for i, e in enumerate(evs) if e.goal_probability > 0.0]
-            return rng.choice(live) if live else None
-
-        return self._follow(state, steps_left, depth_left, pick)
-
-    def _follow(self, state, steps_left, depth_left, choose) -> list[PathStepRef]:
         path: list[PathStepRef] = []
         ev = self.evaluate(state, steps_left, depth_left)
         if ev.goal_probability <= 0.0:
@@ -210,9 +202,10 @@ class PlanEvaluator:
             outcomes = self.model.outcomes(state, ev.action)
             next_left = None if steps_left is None else steps_left - 1
             evs = [self.evaluate(o.successor, next_left, depth_left - 1) for o in outcomes]
-            index = choose(ev, outcomes, evs)
-            if index is None:
+            live = [i for i, e in enumerate(evs) if e.goal_probability > 0.0]
+            if not live:
                 return []
+            index = rng.choice(live)
             o = outcomes[index]
             path.append(PathStepRef(ev.action, o.name, o.probability, o.successor, next_left))
             state, steps_left, depth_left, ev = o.successor, next_left, depth_left - 1, evs[index]
