@@ -1,6 +1,6 @@
 """End-to-end benchmark of ``stamp solve``: solve times, p/c against random order, worker scaling.
 
-Everything runs through :func:`coordinator.solve_command.run_solve`, the code path of
+Everything runs through :func:`coordinator.embedded.run_solve`, the code path of
 ``stamp solve``: the coordinator's zenoh session on a free loopback port, local worker processes
 joining it, real PyBullet and OMPL. Sections (``--sections``, default all):
 
@@ -49,11 +49,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from common.problem import ProblemInstance
 from common.refinement import Budget, PathStep, RefinementJob
 from coordinator.events import JobDone, JobLost
 from coordinator.hplan import HPlan, SolveOptions
-from coordinator.solve_command import run_solve
-from domains.registry import ProblemInstance, get_domain
+from coordinator.embedded import run_solve
+from domains.registry import get_domain
 
 log = logging.getLogger("bench.solve")
 

@@ -1,7 +1,7 @@
 """SSP benchmark: ``stamp ssp`` side by side with scikit-decide's LRTDP on PPDDL problems.
 
 What: for every problem of a set of IPPC PPDDL files, run our solver
-(``python -m coordinator.cli ssp DOMAIN PROBLEM --json``) and the reference
+(``python -m cli ssp DOMAIN PROBLEM --json``) and the reference
 (scikit-decide 1.1.1's LRTDP on its plado-based PPDDL domain, driven by
 ``bench/skdecide_ref``), each in its own subprocess with a time limit, ``--repeat`` times.
 Print one table, and write ``bench/results/ssp.md``, ``bench/results/ssp.json`` and, if
@@ -63,7 +63,7 @@ STAMP = "stamp"
 SKDECIDE = "skdecide-lrtdp"
 SOLVER_KEYS = {"stamp": STAMP, "skdecide": SKDECIDE}
 DEFAULT_TIMEOUT_S = {STAMP: 120.0, SKDECIDE: 300.0}
-STAMP_EXIT_TIMEOUT = 3  # coordinator.cli: a time limit reached
+STAMP_EXIT_TIMEOUT = 3  # cli.main: a time limit reached
 # The keys both solvers print in their JSON line.
 CORE_KEYS = ("goal_probability", "expected_cost", "states_expanded", "time_s", "policy_size")
 
@@ -262,7 +262,7 @@ def _error_summary(stderr: str, stdout: str, rc: int | None, memory_gb: float) -
 def solver_command(solver: str, prob: Problem, args: argparse.Namespace) -> list[str]:
     """The command line that runs ``solver`` on ``prob``."""
     if solver == STAMP:
-        cmd = [args.python, "-m", "coordinator.cli", "ssp", str(prob.solver_domain), str(prob.solver_problem)]
+        cmd = [args.python, "-m", "cli", "ssp", str(prob.solver_domain), str(prob.solver_problem)]
         if args.horizon is not None:
             cmd += ["--horizon", str(args.horizon)]
         return cmd + ["--json"]

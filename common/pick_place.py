@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from common.concrete_state import ConcreteState, Pose
-from common.policy_file import Goal, GoalCondition
+from common.problem import Goal, GoalCondition
 from common.refinement import ActionRef, Effect, GroundOutcome, PathStep
 from common.scene import Body, Box, Cylinder, Scene, panda_robot
 

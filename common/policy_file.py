@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from common.concrete_state import ConcreteState, HeldObject, Pose
+from common.problem import Goal, GoalCondition
 from common.refinement import (
     ActionConcretization,
     ActionRef,
@@ -74,75 +75,6 @@ class PolicyFormatError(ValueError):
 
 
 # -- the model ------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class GoalCondition:
-    """A geometric goal condition on a concrete state.
-
-    - ``in_region``: free object ``object``'s position lies in the axis-aligned box
-      ``[low, high]`` (world frame, metres);
-    - ``held``: the robot holds ``object``;
-    - ``hand_empty``: the robot holds nothing;
-    - ``flag``: the state's flag ``name`` equals ``value``.
-    """
-
-    type: Literal["in_region", "held", "hand_empty", "flag"]
-    object: str | None = None
-    low: tuple[float, float, float] | None = None
-    high: tuple[float, float, float] | None = None
-    name: str | None = None
-    value: Any = None
-
-    def holds(self, state: ConcreteState) -> bool:
-        """Whether ``state`` meets this condition."""
-        if self.type == "in_region":
-            try:
-                pos = state.object_pose(str(self.object)).position
-            except KeyError:
-                return False
-            assert self.low is not None and self.high is not None
-            return all(lo <= v <= hi for v, lo, hi in zip(pos, self.low, self.high))
-        if self.type == "held":
-            return state.held is not None and state.held.name == self.object
-        if self.type == "hand_empty":
-            return state.held is None
-        return state.flag(str(self.name)) == self.value
-
-    def describe(self) -> str:
-        """Human-readable form, for error messages."""
-        if self.type == "in_region":
-            return f"{self.object} in box {list(self.low or ())}..{list(self.high or ())}"
-        if self.type == "held":
-            return f"holding {self.object}"
-        if self.type == "hand_empty":
-            return "hand empty"
-        return f"flag {self.name} == {self.value!r}"
-
-    def to_plain(self) -> dict:
-        data: dict[str, Any] = {"type": self.type}
-        if self.type in ("in_region", "held"):
-            data["object"] = self.object
-        if self.type == "in_region":
-            data["low"] = list(self.low or ())
-            data["high"] = list(self.high or ())
-        if self.type == "flag":
-            data["name"] = self.name
-            data["value"] = self.value
-        return data
-
-
-@dataclass(frozen=True)
-class Goal:
-    """What a leaf marked ``goal`` must satisfy: ``atoms`` (a conjunction of positive ground
-    atoms, checked against the leaf's abstract atoms when the file gives them) and geometric
-    ``conditions`` (checked against the leaf's concrete state)."""
-
-    atoms: tuple[str, ...] = ()
-    conditions: tuple[GoalCondition, ...] = ()
-
-    def to_plain(self) -> dict:
-        return {"atoms": list(self.atoms), "conditions": [c.to_plain() for c in self.conditions]}
 
 
 @dataclass(frozen=True)

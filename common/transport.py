@@ -37,11 +37,14 @@ import secrets
 import socket
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import msgpack
-import zenoh
 
 from common.refinement import PROTOCOL_VERSION, WireFormatError
+
+if TYPE_CHECKING:
+    import zenoh
 
 DEFAULT_NAMESPACE = "stamp"
 
@@ -86,6 +89,8 @@ def session_config(
       back after a restart;
     - lease ``lease_ms`` with :data:`KEEP_ALIVE` keep-alives per lease (see :data:`LEASE_MS`).
     """
+    import zenoh  # here, so that what only names keys (the CLI's parser) never loads zenoh
+
     if lease_ms <= 0:
         raise ValueError("lease_ms must be positive")
     if mode not in ("peer", "client", "router"):

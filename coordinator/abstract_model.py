@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 from common.grounding import GroundTask, ground
 from common.outcome_match import MatchedOutcome, match_outcomes
 from common.ppddl import load_texts
+from common.problem import ProblemInstance
 from common.refinement import ActionRef
 from coordinator.ssp import LAOStar
-from domains.registry import ProblemInstance
 
 HORIZON_GROWTH = 4
 """Times a finite horizon is doubled when the goal is unreachable within it, before the

@@ -50,6 +50,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
 from common.path_cost import cost_model
+from common.problem import ProblemInstance
 from common.refinement import Budget, PathStep, RefinementJob, RefinementResult
 from coordinator.abstract_model import AbstractModel
 from coordinator.events import JobDone, JobLost
@@ -57,7 +58,6 @@ from coordinator.plan_eval import PathStepRef, PlanEvaluator
 from coordinator.planner import BackgroundPlanner, PlanReady
 from coordinator.policy_dag import DagNode, DagTotals, NodeKind, PolicyDag
 from coordinator.prg import PlanRefinementGraph, PrgEdge
-from domains.registry import ProblemInstance
 
 log = logging.getLogger(__name__)
 

@@ -1,6 +1,7 @@
 """Worker processes on this machine, for the embedded default (``stamp solve``) and tests.
 
-:class:`LocalWorkers` starts ``count`` processes ``python -m workers.service --connect ENDPOINT``
+:class:`LocalWorkers` starts ``count`` processes ``python -m cli worker --connect ENDPOINT`` (``stamp
+worker``)
 (each opens its own zenoh session: a fresh interpreter, never a fork of a process holding one),
 and stops them again. Their stdout and stderr go to one log file per worker in ``log_dir``
 (``worker-<index>.log``), or to ``/dev/null``: PyBullet, OMPL and zenoh never write to the user's
@@ -29,7 +30,7 @@ from common.transport import DEFAULT_NAMESPACE, Keys, split_worker_id
 log = logging.getLogger(__name__)
 
 _ROOT = Path(__file__).resolve().parent.parent
-"""The directory holding the ``workers`` package (on the workers' ``PYTHONPATH``)."""
+"""The directory holding the ``cli`` and ``workers`` packages (on the workers' ``PYTHONPATH``)."""
 
 
 class LocalWorkers:
@@ -57,10 +58,9 @@ class LocalWorkers:
         self._logs: list[IO[bytes]] = []
         self._processes: list[subprocess.Popen] = []
         self._closed = False
-        command = [sys.executable, "-m", "workers.service", "--connect", endpoint,
-                   "--namespace", namespace, "--parent-pid", str(os.getpid())]
-        if verbose:
-            command.append("-v")
+        command = [sys.executable, "-m", "cli", *(["-v"] if verbose else []), "worker",
+                   "--connect", endpoint, "--namespace", namespace,
+                   "--parent-pid", str(os.getpid())]
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in (str(_ROOT), env.get("PYTHONPATH")) if p)
         # One worker is one core's worth of work: no BLAS thread pools competing with the

@@ -35,7 +35,7 @@ def policy_file(tmp_path_factory) -> Path:
 
 
 def _stamp(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "coordinator.cli", *args], cwd=ROOT,
+    return subprocess.run([sys.executable, "-m", "cli", *args], cwd=ROOT,
                           capture_output=True, text=True, timeout=120, check=False)
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import yaml
 
-from coordinator.cli import build_parser
+from cli.main import build_parser
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCKER = ROOT / "docker"

@@ -13,7 +13,7 @@ import zenoh
 
 from common.transport import free_tcp_endpoint, session_config
 
-STAMP = [sys.executable, "-m", "coordinator.cli"]
+STAMP = [sys.executable, "-m", "cli"]
 
 
 def _solve_with_remote_worker(coordinator_args: list[str], worker_endpoint: str) -> dict:
@@ -70,7 +70,7 @@ def test_router_mode_is_checked():
 
 
 def test_all_interfaces_listen_means_loopback_for_local_workers():
-    from coordinator.solve_command import local_endpoint
+    from coordinator.embedded import local_endpoint
 
     assert local_endpoint("tcp/0.0.0.0:7447") == "tcp/127.0.0.1:7447"
     assert local_endpoint("tcp/10.1.2.3:7000") == "tcp/10.1.2.3:7000"

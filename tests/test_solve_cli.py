@@ -12,10 +12,10 @@ from pathlib import Path
 import pytest
 
 from coordinator.hplan import SolveOptions
-from coordinator.solve_command import run_solve
+from coordinator.embedded import run_solve
 from domains.registry import get_domain
 
-STAMP = [sys.executable, "-m", "coordinator.cli"]
+STAMP = [sys.executable, "-m", "cli"]
 ENV = {**os.environ, "PYTHONUNBUFFERED": "1"}
 
 

@@ -1,7 +1,7 @@
 """End-to-end tests of ``stamp ssp`` on small PPDDL problems solved by hand.
 
 The tests go only through the command line
-(``python -m coordinator.cli ssp ...``, the same as the ``stamp`` console
+(``python -m cli ssp ...``, the same as the ``stamp`` console
 script). The fixtures live in ``tests/ssp_cases/``.
 
 What the solver promises, and so what the hand derivations below use:
@@ -45,7 +45,7 @@ REQUIRED_KEYS = ("goal_probability", "expected_cost", "states_expanded", "time_s
 
 
 def run_cli(*args: object) -> subprocess.CompletedProcess[str]:
-    cmd = [sys.executable, "-m", "coordinator.cli", "ssp", *map(str, args)]
+    cmd = [sys.executable, "-m", "cli", "ssp", *map(str, args)]
     return subprocess.run(
         cmd, cwd=REPO, capture_output=True, text=True, timeout=TIMEOUT_S, stdin=subprocess.DEVNULL
     )

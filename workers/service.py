@@ -1,7 +1,6 @@
 """The worker process: receive refinement jobs over zenoh, refine them, answer with the results.
 
-``python -m workers.service --connect tcp/HOST:PORT`` (or ``stamp worker --connect ...``) joins a
-coordinator. The worker:
+``stamp worker --connect tcp/HOST:PORT`` (:func:`run_worker`) joins a coordinator. The worker:
 
 1. imports its refiner libraries (PyBullet, OMPL) before joining, so that a worker the
    coordinator sees is ready to work;
@@ -36,13 +35,11 @@ off stderr while it is imported, and nanobind's exit-time leak report is silence
 
 from __future__ import annotations
 
-import argparse
 import logging
 import os
 import queue
 import signal
 import socket
-import sys
 import threading
 import time
 import traceback
@@ -70,11 +67,11 @@ from workers.quiet_import import import_pybullet
 from workers.refine_path import JobError, refine_path
 from workers.world_cache import UnknownDomainError, WorldCache, known_refiners
 
-log = logging.getLogger("workers.service")  # also when run as __main__
+log = logging.getLogger(__name__)
 
 POLL_S = 0.25
 """How often the idle main loop looks at the stop event and the parent process."""
-EXIT_OK, EXIT_ERROR, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_OK, EXIT_ERROR = 0, 1
 
 
 class _Abandon(BaseException):
@@ -319,52 +316,9 @@ def _serve(session: zenoh.Session, keys: Keys, worker_id: str, hello: bytes, cac
             reader.join(timeout=2.0)
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The worker's options (everything but ``-v``, which the caller's parser owns)."""
-    parser.add_argument("--connect", action="append", required=True, metavar="ENDPOINT",
-                        help="zenoh endpoint of the coordinator or a router, e.g. "
-                             "tcp/10.0.0.5:7447 (repeat to give several)")
-    parser.add_argument("--namespace", default=DEFAULT_NAMESPACE,
-                        help=f"key-expression prefix shared with the coordinator "
-                             f"(default {DEFAULT_NAMESPACE})")
-    parser.add_argument("--worker-id", default=None,
-                        help="this worker's id (default HOST-PID-RANDOM)")
-    parser.add_argument("--parent-pid", type=int, default=None, metavar="PID",
-                        help="exit when process PID is no longer this worker's parent "
-                             "(used by local launchers)")
-
-
-def run_from_args(args: argparse.Namespace) -> int:
-    """Run a worker from options added by :func:`add_arguments`; logging is the caller's."""
-    from workers.ompl_support import silence_exit_leak_report
-
-    silence_exit_leak_report()
-    try:
-        worker_config(args.connect)
-        Keys(args.namespace)
-        if args.worker_id is not None:
-            check_worker_id(args.worker_id)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    return run_worker(args.connect, namespace=args.namespace, worker_id=args.worker_id,
-                      parent_pid=args.parent_pid)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m workers.service",
-        description="A stateless refinement worker joining a stamp coordinator over zenoh.",
-    )
-    add_arguments(parser)
-    parser.add_argument("-v", "--verbose", action="count", default=0,
-                        help="log to stderr: -v jobs and lifecycle, -vv debug")
-    args = parser.parse_args(argv)
-    level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
-    logging.basicConfig(level=level, stream=sys.stderr,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    return run_from_args(args)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+def check_options(connect: Sequence[str], namespace: str, worker_id: str | None) -> None:
+    """``ValueError`` naming the first bad endpoint, namespace or worker id."""
+    worker_config(connect)
+    Keys(namespace)
+    if worker_id is not None:
+        check_worker_id(worker_id)

@@ -116,17 +116,18 @@ from common.pick_place import (
     pick_place_scene,
     start_state,
 )
-from common.policy_file import Goal, GoalCondition
-from domains.cluttered_table import layout as _layout
-from domains.cluttered_table import model as _model
-from domains.registry import (
+from common.problem import (
     Domain,
     DomainError,
+    Goal,
+    GoalCondition,
     NamedProblem,
     Parameter,
     ProblemInstance,
     problem_key,
 )
+from domains.cluttered_table import layout as _layout
+from domains.cluttered_table import model as _model
 
 NAME = "cluttered_table"
 MIN_CANS, MAX_CANS = _layout.NEIGHBOURS + 1, 30
@@ -138,16 +139,19 @@ the key it had before the clear task existed."""
 
 PARAMETERS = (
     Parameter("n_cans", 15, f"cans on the table, the target or the cans to clear included "
-                            f"(pick: {MIN_CANS}-{MAX_CANS}; clear: n_clear-{MAX_CANS})"),
+                            f"(pick: {MIN_CANS}-{MAX_CANS}; clear: n_clear-{MAX_CANS})",
+              minimum=1, maximum=MAX_CANS),
     Parameter("crush_probability", 0.5,
-              "probability that a grasp crushes a delicate can, in (0, 1)"),
+              "probability that a grasp crushes a delicate can, in (0, 1)",
+              exclusive_minimum=0.0, exclusive_maximum=1.0),
     Parameter("delicate_fraction", 0.3,
-              "pick task: fraction of the non-target cans that are delicate, in [0, 1]"),
+              "pick task: fraction of the non-target cans that are delicate, in [0, 1]",
+              minimum=0.0, maximum=1.0),
     Parameter("task", "pick", "pick: hold the boxed-in target; clear: take the n_clear delicate "
                               "cans off the table (set aside, or in the bin when crushed)",
               choices=TASKS),
     Parameter("n_clear", 5, f"clear task: delicate cans to take off the table "
-                            f"(1-{_layout.MAX_CLEAR})"),
+                            f"(1-{_layout.MAX_CLEAR})", minimum=1, maximum=_layout.MAX_CLEAR),
 )
 
 CLEAR_CLUTTER = 2
@@ -186,18 +190,22 @@ def _check(params: Mapping[str, Any]) -> tuple[str, int, float, float, int]:
     task, n, p = params["task"], params["n_cans"], params["crush_probability"]
     fraction, k = params["delicate_fraction"], params["n_clear"]
     if task not in TASKS:
-        raise DomainError(f"parameter 'task': {task!r} is not one of {', '.join(TASKS)}")
+        raise DomainError(f"parameter 'task': {task!r} is not one of {', '.join(TASKS)}",
+                          "task")
     if task == "clear" and not 1 <= k <= _layout.MAX_CLEAR:
-        raise DomainError(f"parameter 'n_clear': {k} is not in 1..{_layout.MAX_CLEAR}")
+        raise DomainError(f"parameter 'n_clear': {k} is not in 1..{_layout.MAX_CLEAR}",
+                          "n_clear")
     low = k if task == "clear" else MIN_CANS
     if not low <= n <= MAX_CANS:
-        raise DomainError(f"parameter 'n_cans': {n} is not in {low}..{MAX_CANS}")
+        raise DomainError(f"parameter 'n_cans': {n} is not in {low}..{MAX_CANS}", "n_cans")
     try:
         p = float(_model.probability_text(float(p)))
     except ValueError:
-        raise DomainError(f"parameter 'crush_probability': {p} is not in (0, 1)") from None
+        raise DomainError(f"parameter 'crush_probability': {p} is not in (0, 1)",
+                          "crush_probability") from None
     if not 0.0 <= fraction <= 1.0:
-        raise DomainError(f"parameter 'delicate_fraction': {fraction} is not in [0, 1]")
+        raise DomainError(f"parameter 'delicate_fraction': {fraction} is not in [0, 1]",
+                          "delicate_fraction")
     return str(task), int(n), p, float(fraction), int(k)
 
 
@@ -265,7 +273,7 @@ def build_instance(params: Mapping[str, Any], seed: int) -> ProblemInstance:
         else:
             lay = _layout.generate_layout(n, fraction, seed)
     except _layout.LayoutError as exc:
-        raise DomainError(f"parameter 'n_cans': {exc}") from None
+        raise DomainError(f"parameter 'n_cans': {exc}", "n_cans") from None
     problem, scene = _scene(lay, p, seed)
     name = _instance_name(params)
     if task == "clear":

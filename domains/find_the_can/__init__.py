@@ -15,8 +15,8 @@ them.
 
 from __future__ import annotations
 
+from common.problem import Domain
 from domains.find_the_can.model import DOMAIN_NAME, PARAMETERS, PROBLEMS, build_instance
-from domains.registry import Domain
 
 DOMAIN = Domain(
     name=DOMAIN_NAME,

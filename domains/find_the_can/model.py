@@ -33,7 +33,15 @@ from collections.abc import Mapping
 from decimal import Decimal
 from typing import Any
 
-from common.policy_file import Goal, GoalCondition
+from common.problem import (
+    DomainError,
+    Goal,
+    GoalCondition,
+    NamedProblem,
+    Parameter,
+    ProblemInstance,
+    problem_key,
+)
 from common.refinement import ActionRef, Effect, GroundOutcome
 from domains.find_the_can.scene import (
     CAN,
@@ -42,7 +50,6 @@ from domains.find_the_can.scene import (
     jittered_layout,
     start_state,
 )
-from domains.registry import DomainError, NamedProblem, Parameter, ProblemInstance, problem_key
 
 DOMAIN_NAME = "find_the_can"
 """The registry name (also the refiner library's name)."""
@@ -58,9 +65,10 @@ DOMAIN_SIZES: Mapping[str, int] = {
 }
 
 PARAMETERS = (
-    Parameter("p_upper", 0.6, "probability that the can is in the upper drawer (0 < p < 1)"),
+    Parameter("p_upper", 0.6, "probability that the can is in the upper drawer (0 < p < 1)",
+              exclusive_minimum=0.0, exclusive_maximum=1.0),
     Parameter("jitter", 0.02, "largest shift (m) of the cabinet in x and y, drawn from the seed "
-              "(0: the nominal layout)"),
+              "(0: the nominal layout)", minimum=0.0, maximum=0.05),
 )
 PROBLEMS = (
     NamedProblem("find-the-can", {}, "the paper's problem: upper drawer 0.6, lower 0.4"),
@@ -202,9 +210,10 @@ def build_instance(params: Mapping[str, Any], seed: int) -> ProblemInstance:
     p_upper = float(params["p_upper"])
     jitter = float(params["jitter"])
     if not 0.0 < p_upper < 1.0:
-        raise DomainError(f"parameter 'p_upper': {p_upper!r} is not strictly between 0 and 1")
+        raise DomainError(f"parameter 'p_upper': {p_upper!r} is not strictly between 0 and 1",
+                          "p_upper")
     if not 0.0 <= jitter <= 0.05:
-        raise DomainError(f"parameter 'jitter': {jitter!r} is not in [0, 0.05] m")
+        raise DomainError(f"parameter 'jitter': {jitter!r} is not in [0, 0.05] m", "jitter")
     layout = jittered_layout(seed, jitter)
     scene = find_the_can_scene(layout)
     name = instance_name(params)

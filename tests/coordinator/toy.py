@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 from common.concrete_state import ConcreteState, RobotConfig
 from common.pick_place import pick_place_scene
-from common.policy_file import Goal
+from common.problem import Goal, ProblemInstance, problem_key
 from common.refinement import (
     ActionConcretization,
     ActionRef,
@@ -28,7 +28,6 @@ from common.refinement import (
     Segment,
 )
 from coordinator.events import JobDone, JobLost
-from domains.registry import ProblemInstance, problem_key
 
 DOMAIN = """
 (define (domain toy)

@@ -15,9 +15,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 from common.path_cost import CostModel
-from common.policy_file import Goal
+from common.problem import Goal, ProblemInstance, problem_key
 from common.refinement import Effect, GroundOutcome
-from domains.registry import ProblemInstance, problem_key
 from tests.coordinator.toy import SCENE, state_of
 
 Leaf = str

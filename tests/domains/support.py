@@ -4,9 +4,9 @@ and a ground action as the refiners name it."""
 from __future__ import annotations
 
 from common.grounding import GroundTask
+from common.problem import ProblemInstance
 from common.refinement import ActionRef
 from coordinator.abstract_model import AbstractModel
-from domains.registry import ProblemInstance
 
 
 def task_of(instance: ProblemInstance) -> GroundTask:

@@ -21,10 +21,11 @@ from hypothesis import strategies as st
 
 from common.outcome_match import match_outcomes
 from common.pick_place import BIN_CENTER, BIN_INNER_HALF, CAN_RADIUS
+from common.problem import DomainError, parse_overrides, problem_key
 from common.refinement import ActionRef, Budget, PathStep, RefinementJob
 from coordinator.ssp.lao import LAOStar
 from domains.cluttered_table import DOMAIN, layout, model
-from domains.registry import DomainError, get_domain, parse_overrides, problem_key
+from domains.registry import get_domain
 from tests.domains.support import action_ref as _ref
 from tests.domains.support import task_of as _task
 
@@ -651,7 +652,7 @@ def test_clear_delicate_4_is_solved_and_validated_end_to_end(tmp_path):
     from common.policy_file import read_policy, write_policy
     from coordinator.hplan import SolveOptions
     from coordinator.policy_export import policy_file
-    from coordinator.solve_command import run_solve
+    from coordinator.embedded import run_solve
     from workers.validate import validate_policy
 
     instance = DOMAIN.build("clear-delicate-4", seed=1)

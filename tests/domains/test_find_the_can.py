@@ -31,10 +31,11 @@ from common.policy_file import (
     read_policy,
     write_policy,
 )
+from common.problem import DomainError
 from common.refinement import ActionRef, Budget, PathStep, RefinementJob
 from coordinator.ssp.lao import LAOStar
 from domains.find_the_can import DOMAIN, scene
-from domains.registry import DomainError, get_domain
+from domains.registry import get_domain
 from tests.domains.support import action_ref as _ref
 from tests.domains.support import task_of as _task
 

@@ -31,8 +31,8 @@ def test_workers_never_import_the_web_stack():
 
 
 def test_coordinator_and_abstract_domain_sides_never_import_pybullet_or_ompl():
-    modules = ("coordinator.cli", "coordinator.hplan", "coordinator.worker_pool",
-               "coordinator.local_workers", "coordinator.solve_command", "common.transport",
+    modules = ("cli.main", "coordinator.hplan", "coordinator.worker_pool",
+               "coordinator.local_workers", "cli.solve_command", "common.transport",
                "domains.registry", "domains.cluttered_table", "domains.find_the_can")
     for module in modules:
         loaded = _modules_after_import(module)
@@ -40,7 +40,7 @@ def test_coordinator_and_abstract_domain_sides_never_import_pybullet_or_ompl():
 
 
 def test_building_the_cli_and_domain_instances_stays_off_the_simulator():
-    code = ("import sys, coordinator.cli; coordinator.cli.build_parser(); "
+    code = ("import sys, cli.main; cli.main.build_parser(); "
             "from domains.registry import get_domain; "
             "[get_domain(d).build(seed=1) for d in ('cluttered_table', 'find_the_can')]; "
             "print(' '.join(sorted(m for m in sys.modules if m.split('.')[0] in "

@@ -276,7 +276,7 @@ def test_pose_symbols_map_to_regions():
 
 @pytest.mark.parametrize("module", [
     "common.refinement", "common.pick_place", "common.policy_file",
-    "coordinator.policy_commands", "coordinator.cli",
+    "cli.policy_commands", "cli.main",
 ])
 def test_shared_and_coordinator_modules_never_import_pybullet(module):
     code = f"import sys, {module}; print('\\n'.join(sys.modules))"

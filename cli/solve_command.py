@@ -1,4 +1,4 @@
-"""The ``stamp solve``, ``stamp domains``, ``stamp worker`` and ``stamp router`` sub-commands.
+"""The ``stamp solve`` and ``stamp domains`` sub-commands.
 
 ``stamp solve`` is the embedded default of the design: it opens the coordinator's zenoh session
 on a free loopback endpoint, starts ``--workers`` local worker processes that join it (the same
@@ -18,11 +18,9 @@ import json
 import logging
 import os
 import sys
-from collections.abc import Sequence
-from contextlib import ExitStack
 from pathlib import Path
 
-from coordinator.arguments import non_negative_int, positive_float
+from cli.arguments import non_negative_int, positive_float
 
 EXIT_OK, EXIT_INFEASIBLE, EXIT_BAD_INPUT, EXIT_TIMEOUT = 0, 1, 2, 3
 EXIT_OF_STATUS = {"solved": EXIT_OK, "partial": EXIT_OK, "infeasible": EXIT_INFEASIBLE,
@@ -91,7 +89,8 @@ def _cmd_domains(args: argparse.Namespace) -> int:
 
 
 def _cmd_solve(args: argparse.Namespace) -> int:
-    from domains.registry import DomainError, get_domain, parse_overrides
+    from common.problem import DomainError, parse_overrides
+    from domains.registry import get_domain
 
     try:
         domain = get_domain(args.domain)
@@ -104,6 +103,8 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     options = SolveOptions(seed=args.seed, time_limit=args.time_limit,
                            target_coverage=args.target_coverage, order=args.order,
                            cost=args.cost, abstraction=args.abstraction)
+    from coordinator.embedded import run_solve
+
     summary, solve = run_solve(instance, options, workers=args.workers,
                                connect=args.connect or (), listen=args.listen or (),
                                progress=ProgressLine(quiet=args.quiet))
@@ -122,55 +123,8 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     return EXIT_OF_STATUS[summary["status"]]
 
 
-def local_endpoint(listen: str) -> str:
-    """Where a local worker connects to reach a coordinator listening on ``listen`` (an
-    all-interfaces address means loopback)."""
-    proto, _, address = listen.partition("/")
-    host, _, port = address.rpartition(":")
-    if host in ("0.0.0.0", "[::]", ""):
-        host = "127.0.0.1"
-    return f"{proto}/{host}:{port}"
-
-
-def run_solve(instance, options, *, workers: int, connect: Sequence[str] = (),
-              listen: Sequence[str] = (), progress: ProgressLine | None = None,
-              log_dir: Path | None = None, on_snapshot=None):
-    """Solve ``instance`` with ``workers`` local worker processes over zenoh on loopback (and
-    whatever joins through ``connect``); returns the summary and the finished
-    :class:`~coordinator.hplan.HPlan`. The one code path of ``stamp solve`` and the benchmark.
-    ``on_snapshot(snapshot, local_workers)`` sees every snapshot (and the local workers, for
-    fault injection)."""
-    import zenoh
-
-    from common.transport import free_tcp_endpoint, session_config
-    from coordinator.hplan import HPlan
-    from coordinator.local_workers import LocalWorkers
-    from coordinator.worker_pool import WorkerPool
-
-    endpoints = list(listen) or [free_tcp_endpoint()]
-    with ExitStack() as stack:
-        session = stack.enter_context(zenoh.open(session_config(listen=endpoints,
-                                                                connect=list(connect))))
-        endpoint = local_endpoint(endpoints[0])
-        pool = WorkerPool(session)
-        stack.callback(pool.close)
-        local = None
-        if workers:
-            local = stack.enter_context(LocalWorkers(endpoint, workers, log_dir=log_dir))
-        solve = HPlan(instance, pool, options)
-        snap = None
-        for snap in solve.run():
-            if progress is not None:
-                progress.update(snap)
-            if on_snapshot is not None:
-                on_snapshot(snap, local)
-        if progress is not None and snap is not None:
-            progress.update(snap, final=True)
-        return solve.summary(), solve
-
-
 def add_solve_commands(sub: argparse._SubParsersAction) -> None:
-    """Register ``solve``, ``domains``, ``router`` and ``worker`` on the ``stamp`` parser."""
+    """Register ``solve`` and ``domains`` on the ``stamp`` parser."""
     solve = sub.add_parser(
         "solve", help="compute a task and motion policy with local (and remote) workers",
         description="Refine the abstract policy of a domain's problem into motion plans, "
@@ -209,47 +163,3 @@ def add_solve_commands(sub: argparse._SubParsersAction) -> None:
     domains = sub.add_parser("domains", help="list the domains, their parameters and problems")
     domains.add_argument("--json", action="store_true", help="print one JSON array")
     domains.set_defaults(run=_cmd_domains)
-
-    worker = sub.add_parser("worker", help="run one worker that joins a coordinator",
-                            description="Serve refinement jobs of any coordinator reachable "
-                                        "through the endpoint.")
-    router = sub.add_parser("router", help="run a zenoh router for coordinators and workers "
-                                           "on machines that do not reach each other directly")
-    router.add_argument("--listen", action="append", metavar="ENDPOINT", required=True,
-                        help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)")
-    router.set_defaults(run=_cmd_router)
-
-    from workers.service import add_arguments
-
-    add_arguments(worker)
-    worker.set_defaults(run=_cmd_worker)
-
-
-def _cmd_router(args: argparse.Namespace) -> int:
-    """A zenoh router that coordinators and workers on other machines both connect to, until
-    SIGTERM or SIGINT."""
-    import signal
-    import threading
-
-    import zenoh
-
-    from common.transport import session_config
-
-    stop = threading.Event()
-    for signum in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(signum, lambda *_: stop.set())
-    try:
-        with zenoh.open(session_config(listen=args.listen, mode="router")):
-            log.info("router listening on %s", ", ".join(args.listen))
-            stop.wait()
-    except zenoh.ZError as exc:
-        print(f"error: cannot listen on {', '.join(args.listen)}: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    return EXIT_OK
-
-
-def _cmd_worker(args: argparse.Namespace) -> int:
-    from workers.service import run_from_args
-
-    return run_from_args(args)
-

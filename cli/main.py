@@ -14,9 +14,10 @@ import sys
 import time
 from collections.abc import Sequence
 
-from coordinator.arguments import non_negative_int
-from coordinator.policy_commands import add_policy_commands
-from coordinator.solve_command import add_solve_commands
+from cli.arguments import non_negative_int
+from cli.network_commands import add_network_commands
+from cli.policy_commands import add_policy_commands
+from cli.solve_command import add_solve_commands
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_TIMEOUT = 0, 2, 3
 
@@ -70,7 +71,8 @@ def _cmd_ssp(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="stamp", description="Stochastic task and motion planning.")
-    parser.add_argument("-v", "--verbose", action="store_true", help="log progress to stderr")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="log to stderr: -v progress and lifecycle, -vv debug")
     sub = parser.add_subparsers(dest="command", required=True)
 
     ssp = sub.add_parser("ssp", help="solve a PPDDL problem at the abstract level (the SSP solver alone)",
@@ -88,14 +90,16 @@ def build_parser() -> argparse.ArgumentParser:
     ssp.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     ssp.set_defaults(run=_cmd_ssp)
     add_solve_commands(sub)
+    add_network_commands(sub)
     add_policy_commands(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format="%(levelname)s %(name)s: %(message)s")
+    level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
+    logging.basicConfig(level=level, stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     return args.run(args)
 
 

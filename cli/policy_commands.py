@@ -16,7 +16,7 @@ import json
 import math
 import sys
 
-from coordinator.arguments import non_negative_int, positive_float
+from cli.arguments import non_negative_int, positive_float
 
 EXIT_VALID, EXIT_INVALID, EXIT_BAD_INPUT = 0, 1, 2
 

@@ -1,0 +1,69 @@
+"""The embedded default of the design: one coordinator, its zenoh session, and local worker
+processes that join it on loopback exactly as workers of other machines would.
+
+:func:`run_solve` is the one code path of ``stamp solve`` and the benchmarks: it opens the
+coordinator's session on a free loopback endpoint (or ``listen``), starts ``workers`` local
+worker processes (``coordinator.local_workers``) and solves one problem.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from contextlib import ExitStack
+from pathlib import Path
+from typing import Any, Protocol
+
+from common.problem import ProblemInstance
+
+
+class Progress(Protocol):
+    """What shows a solve's progress (the CLI's progress line)."""
+
+    def update(self, snap: Any, final: bool = False) -> None: ...
+
+
+def local_endpoint(listen: str) -> str:
+    """Where a local worker connects to reach a coordinator listening on ``listen`` (an
+    all-interfaces address means loopback)."""
+    proto, _, address = listen.partition("/")
+    host, _, port = address.rpartition(":")
+    if host in ("0.0.0.0", "[::]", ""):
+        host = "127.0.0.1"
+    return f"{proto}/{host}:{port}"
+
+
+def run_solve(instance: ProblemInstance, options: Any, *, workers: int,
+              connect: Sequence[str] = (), listen: Sequence[str] = (),
+              progress: Progress | None = None, log_dir: Path | None = None,
+              on_snapshot: Callable[[Any, Any], None] | None = None):
+    """Solve ``instance`` with ``workers`` local worker processes over zenoh on loopback (and
+    whatever joins through ``connect``); returns the summary and the finished
+    :class:`~coordinator.hplan.HPlan`. ``on_snapshot(snapshot, local_workers)`` sees every
+    snapshot (and the local workers, for fault injection)."""
+    import zenoh
+
+    from common.transport import free_tcp_endpoint, session_config
+    from coordinator.hplan import HPlan
+    from coordinator.local_workers import LocalWorkers
+    from coordinator.worker_pool import WorkerPool
+
+    endpoints = list(listen) or [free_tcp_endpoint()]
+    with ExitStack() as stack:
+        session = stack.enter_context(zenoh.open(session_config(listen=endpoints,
+                                                                connect=list(connect))))
+        endpoint = local_endpoint(endpoints[0])
+        pool = WorkerPool(session)
+        stack.callback(pool.close)
+        local = None
+        if workers:
+            local = stack.enter_context(LocalWorkers(endpoint, workers, log_dir=log_dir))
+        solve = HPlan(instance, pool, options)
+        snap = None
+        for snap in solve.run():
+            if progress is not None:
+                progress.update(snap)
+            if on_snapshot is not None:
+                on_snapshot(snap, local)
+        if progress is not None and snap is not None:
+            progress.update(snap, final=True)
+        return solve.summary(), solve
