@@ -222,8 +222,10 @@ def path_jobs(solve: HPlan, count: int) -> list[RefinementJob]:
             if node.kind == "goal" and steps:
                 paths.append(tuple(steps))
             return
+        action = node.edge.concretization.action
         for outcome, child in node.edge.children:
-            walk(child, steps + [PathStep(node.edge.concretization.action, outcome.name)])
+            step = PathStep(action, outcome.name, solve.instance.outcomes(action))
+            walk(child, steps + [step])
 
     walk(solve.dag.root, [])
     inst = solve.instance

@@ -332,8 +332,7 @@ def example_problem(can: str = "can1", *, delicate: bool = True) -> ExampleProbl
     path covers probability 0.8.
     """
     problem = pick_place_scene(delicate=(can,) if delicate else ())
-    steps = (
-        PathStep(ActionRef("pick", (can, f"grasp_{can}", f"traj_pick_{can}")), "ok"),
-        PathStep(ActionRef("place", (can, "pose_bin", f"traj_place_{can}")), "ok"),
-    )
+    pick = ActionRef("pick", (can, f"grasp_{can}", f"traj_pick_{can}"))
+    place = ActionRef("place", (can, "pose_bin", f"traj_place_{can}"))
+    steps = tuple(PathStep(a, "ok", outcomes(a, problem.params)) for a in (pick, place))
     return ExampleProblem(problem, start_state(problem.scene), steps, bin_goal(can), ("(handempty)",))

@@ -35,8 +35,9 @@ import msgpack
 from common.concrete_state import ConcreteState, HeldObject, Pose
 from common.scene import Scene
 
-PROTOCOL_VERSION = 1
-"""Version of the job/result wire form; a reader refuses any other."""
+PROTOCOL_VERSION = 2
+"""Version of the job/result wire form; a reader refuses any other. 2: every step carries the
+action's named outcomes."""
 
 Config = tuple[float, ...]
 Value = tuple[float, ...] | str
@@ -231,17 +232,33 @@ class ActionConcretization:
 
 @dataclass(frozen=True)
 class PathStep:
-    """One action of an RTL path's unrefined suffix and the outcome the path follows after it."""
+    """One action of an RTL path's unrefined suffix, the outcome the path follows after it, and
+    every named outcome of the action (name, probability, abstract effect) as the coordinator's
+    abstract model has them: the one source of truth a refiner gives a concrete successor for,
+    name by name."""
 
     action: ActionRef
     outcome: str
+    outcomes: tuple[GroundOutcome, ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "outcomes", tuple(self.outcomes))
+        names = [o.name for o in self.outcomes]
+        if self.outcome not in names:
+            raise ValueError(f"{self.action.name} has outcomes {names}, not {self.outcome!r}")
+        if len(set(names)) != len(names):
+            raise ValueError(f"duplicate outcome names {names} for {self.action.name}")
 
     def to_plain(self) -> dict:
-        return {"action": self.action.to_plain(), "outcome": self.outcome}
+        return {"action": self.action.to_plain(), "outcome": self.outcome,
+                "outcomes": [{"name": o.name, "probability": o.probability,
+                              "effect": o.effect.to_plain()} for o in self.outcomes]}
 
     @classmethod
     def from_plain(cls, data: Mapping) -> PathStep:
-        return cls(ActionRef.from_plain(data["action"]), str(data["outcome"]))
+        return cls(ActionRef.from_plain(data["action"]), str(data["outcome"]), tuple(
+            GroundOutcome(str(o["name"]), float(o["probability"]), Effect.from_plain(o["effect"]))
+            for o in data["outcomes"]))
 
 
 @dataclass(frozen=True)

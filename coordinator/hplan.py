@@ -392,12 +392,16 @@ class HPlan:
             domain=self.instance.refiners,
             scene=self.instance.scene,
             start=node.concrete,
-            steps=tuple(PathStep(self.model.action_ref(s.action), s.outcome) for s in path),
+            steps=tuple(self._step(s) for s in path),
             seed=self.rng.randrange(2**31),
             budget=Budget(o.samples_per_action, o.job_time, o.motion_time),
             params=dict(self.instance.refiner_params),
             attempt=node.attempts,
         )
+
+    def _step(self, ref: PathStepRef) -> PathStep:
+        action = self.model.action_ref(ref.action)
+        return PathStep(action, ref.outcome, self.instance.outcomes(action))
 
     # -- exploration and replanning -------------------------------------------------------------
 

@@ -49,7 +49,6 @@ from common.refinement import (
     ActionConcretization,
     ActionRef,
     GroundOutcome,
-    OutcomeState,
     Segment,
 )
 from common.scene import Cylinder
@@ -57,7 +56,7 @@ from workers.collision import CollisionChecker, bodies_penetrated
 from workers.concretize import Failure
 from workers.ik import IKResult, solve_ik
 from workers.motion import default_resolution, interpolate, motion_is_valid, plan_motion
-from workers.refiner import ActionRefiner, RefineContext
+from workers.refiner import ActionRefiner, RefineContext, concretization
 from workers.world import World, ee_pose, grasp_from_poses, set_config, set_state
 
 log = logging.getLogger(__name__)
@@ -343,12 +342,9 @@ Attempt = tuple[tuple[Segment, ...], tuple[tuple[str, Any], ...], dict[str, Conc
 
 def _concretization(action, expected, found) -> ActionConcretization:
     """The concretization of ``action`` from a successful try: its segments and values, and the
-    successor state of every abstract outcome the action has."""
+    successor state of every abstract outcome in ``expected``."""
     segments, values, successors = found
-    return ActionConcretization(
-        action, values, segments,
-        tuple(OutcomeState(o.name, o.probability, o.effect, successors[o.name]) for o in expected),
-    )
+    return concretization(action, values, segments, successors, expected)
 
 
 def _try_pick(setting: _Setting, state: ConcreteState, action: ActionRef, role: dict[str, str],
@@ -401,7 +397,6 @@ GraspSampler = Callable[[ActionRef, Pose, Cylinder, tuple[float, float], random.
                         Iterator[GraspSample]]
 """``grasps(action, can_pose, cylinder, robot_xy, rng)``: the grasps a pick tries, in order (a
 domain may restrict them by the action's symbols, e.g. a trajectory standing for a sector)."""
-OutcomesOf = Callable[[ActionRef], tuple[GroundOutcome, ...]]
 
 
 def default_grasps(action: ActionRef, can: Pose, cylinder: Cylinder,
@@ -532,28 +527,21 @@ def _generate_place(setting: _Setting, state: ConcreteState, action: ActionRef,
 # -- the library ----------------------------------------------------------------------------------
 
 
-def make_refiners(world: World, params: Mapping[str, Any], *, outcomes: OutcomesOf | None = None,
+def make_refiners(world: World, params: Mapping[str, Any], *,
                   grasps: GraspSampler = default_grasps) -> dict[str, ActionRefiner]:
-    """The pick and place refiners for ``world``, with :class:`PickPlaceParams` ``params``.
-
-    A domain built on them may name its own abstract ``outcomes`` of a ground action (same names
-    and probabilities as :func:`common.pick_place.outcomes`, its own PPDDL's effects) and its own
-    pick ``grasps``.
-    """
+    """The pick and place refiners for ``world``, with :class:`PickPlaceParams` ``params``; a
+    domain built on them may pass its own pick ``grasps``. Outcome names they know: pick ``ok``
+    and ``crushed`` (the can held, and flagged crushed), place ``ok``."""
     pp = PickPlaceParams.from_plain(params)
-    named: OutcomesOf = outcomes or (lambda a: spec.outcomes(a, pp))
     robot = world.robot.spec
     resolution = default_resolution(robot.base_dims, len(robot.active_joints))
     fine = tuple(r * FINE_RESOLUTION / max(resolution) for r in resolution)
     setting = _Setting(world, pp, resolution, fine)
 
-    def pick(state, action, ctx):
-        return _generate_pick(setting, state, action, ctx, grasps, named(action))
+    def pick(state, action, outcomes, ctx):
+        return _generate_pick(setting, state, action, ctx, grasps, outcomes)
 
-    def place(state, action, ctx):
-        return _generate_place(setting, state, action, ctx, named(action))
+    def place(state, action, outcomes, ctx):
+        return _generate_place(setting, state, action, ctx, outcomes)
 
-    return {
-        "pick": ActionRefiner("pick", spec.PICK.domain_size, named, pick),
-        "place": ActionRefiner("place", spec.PLACE.domain_size, named, place),
-    }
+    return {"pick": ActionRefiner("pick", pick), "place": ActionRefiner("place", place)}

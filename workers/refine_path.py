@@ -56,20 +56,8 @@ def refine_path(job: RefinementJob, world_cache: WorldCache) -> RefinementResult
             raise JobError(
                 f"step {depth}: domain {job.domain!r} has no refiner for {step.action.schema!r}"
             )
-        try:
-            refiners.append(
-                bind_step(
-                    refiner,
-                    step.action,
-                    step.outcome,
-                    seed=job.seed,
-                    depth=depth,
-                    motion_time=job.budget.motion_time,
-                    config_of=config_of,
-                )
-            )
-        except ValueError as exc:
-            raise JobError(f"step {depth}: {exc}") from None
+        refiners.append(bind_step(refiner, step, seed=job.seed, depth=depth,
+                                  motion_time=job.budget.motion_time, config_of=config_of))
     remaining = job.budget.max_time - (time.perf_counter() - t0)
     result = concretize(
         job.start,

@@ -1,18 +1,17 @@
 """The refiner interface: what a domain implements for each abstract action schema.
 
-An :class:`ActionRefiner` says, for one schema (``pick``, ``place``...):
-
-- ``domain_size``: how many candidates its generator is counted as having (grasps times
-  trajectories per grasp...), the refinement cost estimate ``c`` of the p/c priority;
-- ``outcomes(action)``: the abstract outcomes of a ground action, with probabilities and effects;
-- ``generate(state, action, context)``: candidate concretizations of the ground action from the
-  concrete state ``state``, lazily, each either an
-  :class:`~common.refinement.ActionConcretization` (values, trajectory, and the concrete
-  successor of **every** outcome ``outcomes(action)`` lists, with the same names and
-  probabilities) or a :class:`~workers.concretize.Failure` (ground abstract facts saying why this
-  candidate did not work, e.g. ``(obstructs traj_t1 can7)``: the bodies hit by the best attempted
-  motion). The generator may be infinite; the search draws at most the budget's samples per
-  action from it, and it must stop once ``context.deadline`` has passed.
+An :class:`ActionRefiner` has, for one schema (``pick``, ``place``...), a generator
+``generate(state, action, outcomes, context)``: candidate concretizations of the ground action
+from the concrete state ``state``, lazily, each either an
+:class:`~common.refinement.ActionConcretization` (values, trajectory, and the concrete successor
+of **every** outcome in ``outcomes``, with the same names, probabilities and effects: build it
+with :func:`concretization`) or a :class:`~workers.concretize.Failure` (ground abstract facts
+saying why this candidate did not work, e.g. ``(obstructs traj_t1 can7)``: the bodies hit by the
+best attempted motion). ``outcomes`` are the job step's (:class:`~common.refinement.PathStep`):
+the coordinator's abstract model is the one source of truth for what an action's outcomes are,
+and a refiner only knows what each outcome's name means concretely. The generator may be
+infinite; the search draws at most the budget's samples per action from it, and it must stop
+once ``context.deadline`` has passed.
 
 A generator is resumed after other refiners have used the world (backtracking), so it must put
 the world in the state it needs before every piece of work (``workers.world.set_state``), never
@@ -20,20 +19,27 @@ rely on what it left there before a ``yield``.
 
 A domain provides a :data:`RefinerFactory`: ``factory(world, params) -> {schema: ActionRefiner}``,
 called once per problem by ``workers.world_cache`` with the problem's world and its plain-data
-parameters. :func:`bind_step` turns one step of an RTL path (a ground action and the outcome the
-path follows) into a refiner for :func:`workers.concretize.concretize`.
+parameters. :func:`bind_step` turns one step of an RTL path (a ground action, its outcomes and
+the outcome the path follows) into a refiner for :func:`workers.concretize.concretize`.
 """
 
 from __future__ import annotations
 
 import random
 import time
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from common.concrete_state import ConcreteState
-from common.refinement import ActionConcretization, ActionRef, GroundOutcome
+from common.refinement import (
+    ActionConcretization,
+    ActionRef,
+    GroundOutcome,
+    OutcomeState,
+    PathStep,
+    Segment,
+)
 from workers.concretize import Failure, Refiner
 
 CONFIG_TOL = 1e-6
@@ -63,8 +69,8 @@ class RefineContext:
 
 
 Candidate = ActionConcretization | Failure
-GenerateFn = Callable[[ConcreteState, ActionRef, RefineContext], Iterable[Candidate]]
-OutcomesFn = Callable[[ActionRef], tuple[GroundOutcome, ...]]
+Outcomes = tuple[GroundOutcome, ...]
+GenerateFn = Callable[[ConcreteState, ActionRef, Outcomes, RefineContext], Iterable[Candidate]]
 
 
 @dataclass(frozen=True)
@@ -72,23 +78,34 @@ class ActionRefiner:
     """A domain's refiner for one abstract action schema (see the module docstring)."""
 
     schema: str
-    domain_size: int
-    outcomes: OutcomesFn
     generate: GenerateFn
 
-    def __post_init__(self) -> None:
-        if self.domain_size < 1:
-            raise ValueError("a generator domain has at least one element")
+
+class RefinerContractError(RuntimeError):
+    """A refiner yielded a concretization that breaks the interface (a programming error)."""
+
+
+def concretization(action: ActionRef, values: Sequence[tuple[str, Any]],
+                   segments: Sequence[Segment], successors: Mapping[str, ConcreteState],
+                   outcomes: Outcomes) -> ActionConcretization:
+    """The concretization of ``action`` with ``values`` and ``segments`` whose outcomes are
+    ``outcomes`` (names, probabilities and effects as given), each with its concrete successor
+    from ``successors`` (by name); :class:`RefinerContractError` naming an outcome the refiner
+    has no successor for (the job's action has an outcome this refiner does not know)."""
+    missing = [o.name for o in outcomes if o.name not in successors]
+    if missing:
+        raise RefinerContractError(
+            f"{action.name}: no concrete successor for outcome(s) {missing} (this refiner knows "
+            f"{sorted(successors)})")
+    return ActionConcretization(
+        action, tuple(values), tuple(segments),
+        tuple(OutcomeState(o.name, o.probability, o.effect, successors[o.name]) for o in outcomes))
 
 
 RefinerLibrary = Mapping[str, ActionRefiner]
 """A domain's refiners by schema name."""
 RefinerFactory = Callable[[Any, Mapping[str, Any]], RefinerLibrary]
 """``factory(world, params)``: a domain's refiners for one problem's world."""
-
-
-class RefinerContractError(RuntimeError):
-    """A refiner yielded a concretization that breaks the interface (a programming error)."""
 
 
 @dataclass(frozen=True)
@@ -107,14 +124,14 @@ def step_seed(seed: int, depth: int, call: int) -> int:
 
 
 def _check(
-    candidate: ActionConcretization, action: ActionRef, expected: tuple[GroundOutcome, ...],
+    candidate: ActionConcretization, action: ActionRef, expected: Outcomes,
     start: tuple[float, ...] | None,
 ) -> None:
     """Raise :class:`RefinerContractError` unless ``candidate`` honours the interface."""
     if candidate.action != action:
         raise RefinerContractError(f"asked for {action.name}, got {candidate.action.name}")
-    got = [(o.name, o.probability) for o in candidate.outcomes]
-    want = [(o.name, o.probability) for o in expected]
+    got = [(o.name, o.probability, o.effect) for o in candidate.outcomes]
+    want = [(o.name, o.probability, o.effect) for o in expected]
     if sorted(got) != sorted(want):
         raise RefinerContractError(
             f"{action.name}: successors for outcomes {got}, the action has {want}"
@@ -133,8 +150,7 @@ def _check(
 
 def bind_step(
     refiner: ActionRefiner,
-    action: ActionRef,
-    outcome: str,
+    step: PathStep,
     *,
     seed: int,
     depth: int,
@@ -143,32 +159,29 @@ def bind_step(
 ) -> Refiner:
     """A :func:`~workers.concretize.concretize` refiner for one RTL-path step.
 
-    Every concretization the domain's refiner yields is checked against the interface (outcome
-    names and probabilities, a trajectory starting at ``config_of(state)`` when given) and
-    wrapped in a :class:`StepCandidate` that continues from outcome ``outcome``'s successor.
-    Each call (one per prefix the search tries) gets its own seed, :func:`step_seed`.
+    Every concretization the domain's refiner yields is checked against the interface (the
+    step's outcome names, probabilities and effects, a trajectory starting at
+    ``config_of(state)`` when given) and wrapped in a :class:`StepCandidate` that continues from
+    the successor of the outcome the step follows. Each call (one per prefix the search tries)
+    gets its own seed, :func:`step_seed`.
     """
-    expected = refiner.outcomes(action)
-    if outcome not in [o.name for o in expected]:
-        raise ValueError(
-            f"{action.name} has outcomes {[o.name for o in expected]}, not {outcome!r}"
-        )
+    action, expected = step.action, step.outcomes
     calls = [0]
 
-    def step(state: ConcreteState, deadline: float) -> Iterator[StepCandidate | Failure]:
+    def run(state: ConcreteState, deadline: float) -> Iterator[StepCandidate | Failure]:
         context = RefineContext(deadline, step_seed(seed, depth, calls[0]), motion_time)
         calls[0] += 1
         start = None if config_of is None else tuple(config_of(state))
-        for candidate in refiner.generate(state, action, context):
+        for candidate in refiner.generate(state, action, expected, context):
             if isinstance(candidate, Failure):
                 yield candidate
             else:
                 _check(candidate, action, expected, start)
-                yield StepCandidate(candidate, candidate.outcome(outcome).state)
+                yield StepCandidate(candidate, candidate.outcome(step.outcome).state)
             if context.expired():
                 return
 
-    return step
+    return run
 
 
 __all__ = [
@@ -176,12 +189,13 @@ __all__ = [
     "Candidate",
     "Failure",
     "GenerateFn",
-    "OutcomesFn",
+    "Outcomes",
     "RefineContext",
     "RefinerContractError",
     "RefinerFactory",
     "RefinerLibrary",
     "StepCandidate",
     "bind_step",
+    "concretization",
     "step_seed",
 ]

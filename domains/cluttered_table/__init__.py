@@ -262,9 +262,10 @@ def _scene(lay: _layout.Layout, p: float, seed: int):
     return problem, scene
 
 
-def build_instance(params: Mapping[str, Any], seed: int) -> ProblemInstance:
-    """The instance for parameters and a layout seed (see the module docstring); a parameter
-    left out has its default."""
+def layout_and_model(params: Mapping[str, Any],
+                     seed: int) -> tuple[_layout.Layout, _model.Model]:
+    """The layout and the abstract model of the instance for parameters and a layout seed (a
+    parameter left out has its default)."""
     params = {pp.name: pp.default for pp in PARAMETERS} | dict(params)
     task, n, p, fraction, k = _check(params)
     try:
@@ -274,10 +275,21 @@ def build_instance(params: Mapping[str, Any], seed: int) -> ProblemInstance:
             lay = _layout.generate_layout(n, fraction, seed)
     except _layout.LayoutError as exc:
         raise DomainError(f"parameter 'n_cans': {exc}", "n_cans") from None
+    if task == "clear":
+        return lay, _model.Model.make_clear(lay.delicate, lay.names, lay.delicate, p)
+    assert lay.target is not None
+    return lay, _model.Model.make(lay.target, lay.names, lay.delicate, p)
+
+
+def build_instance(params: Mapping[str, Any], seed: int) -> ProblemInstance:
+    """The instance for parameters and a layout seed (see the module docstring); a parameter
+    left out has its default."""
+    params = {pp.name: pp.default for pp in PARAMETERS} | dict(params)
+    task, _, p, _, _ = _check(params)
+    lay, model = layout_and_model(params, seed)
     problem, scene = _scene(lay, p, seed)
     name = _instance_name(params)
     if task == "clear":
-        model = _model.Model.make_clear(lay.delicate, lay.names, lay.delicate, p)
         pp = pick_place_params(lay, p, problem.params.regions,
                                (_layout.CLEAR_SIDE_LOW, _layout.CLEAR_SIDE_HIGH))
         slots = {_model.SIDE: [list(xy) for xy in _layout.CLEAR_SIDE_SLOTS],
@@ -287,7 +299,6 @@ def build_instance(params: Mapping[str, Any], seed: int) -> ProblemInstance:
         key_params = dict(params)
     else:
         assert lay.target is not None
-        model = _model.Model.make(lay.target, lay.names, lay.delicate, p)
         pp = pick_place_params(lay, p, problem.params.regions)
         extra = {}
         goal = Goal(atoms=model.goal_atoms,
@@ -302,7 +313,8 @@ def build_instance(params: Mapping[str, Any], seed: int) -> ProblemInstance:
         scene=scene,
         start=start_state(scene),
         refiners=NAME,
-        refiner_params=pp.to_plain() | {"model": model.to_plain()} | extra,
+        refiner_params=pp.to_plain() | {"sectors": {t: [lo, hi] for t, lo, hi in model.sectors}}
+        | extra,
         outcomes=functools.partial(_model.outcomes, model),
         domain_sizes={"pick": PICK.domain_size, "place": PLACE.domain_size},
         goal=goal,

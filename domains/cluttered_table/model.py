@@ -1,8 +1,9 @@
 """The abstract model of one cluttered-table instance: its symbols, its PPDDL, its named outcomes.
 
 Plain data and pure functions (no PyBullet): the coordinator builds a :class:`Model` through
-``domains.cluttered_table.build_instance``, the workers rebuild it from the refiners' parameters
-(:meth:`Model.from_plain`), and both sides compute the same outcome effects (:func:`outcomes`).
+``domains.cluttered_table.build_instance`` and names every ground action's outcomes with it
+(:func:`outcomes`); the workers get those outcomes with each job step, and the target's grasp
+sectors in the refiners' parameters.
 
 Two tasks share the domain file: **pick** (hold the target; :meth:`Model.make`) and **clear**
 (take the cans :attr:`Model.clear` off the table, set aside or, when crushed, in the bin, and end
@@ -25,10 +26,9 @@ Symbols (the refiners only care about argument roles, plus the grasp headings of
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
-from typing import Any
 
 from common.pick_place import PICK, PLACE
 from common.refinement import ActionRef, Effect, GroundOutcome
@@ -132,35 +132,6 @@ class Model:
         picks = tuple(t for c in self.cans for _, t in self.picks(c))
         places = tuple(self.place_traj(c, p) for c in self.others for p in (SIDE, BIN))
         return picks + places
-
-    def sector(self, traj: str) -> tuple[float, float] | None:
-        """The heading range a pick trajectory of the target stands for, else ``None``."""
-        for name, lo, hi in self.sectors:
-            if name == traj:
-                return lo, hi
-        return None
-
-    def to_plain(self) -> dict[str, Any]:
-        return {
-            "target": self.target,
-            "cans": list(self.cans),
-            "delicate": list(self.delicate),
-            "crush_probability": self.crush_probability,
-            "sectors": [[t, lo, hi] for t, lo, hi in self.sectors],
-            "clear": list(self.clear),
-        }
-
-    @classmethod
-    def from_plain(cls, data: Mapping[str, Any]) -> Model:
-        target = data["target"]
-        return cls(
-            None if target is None else str(target),
-            tuple(data["cans"]),
-            tuple(data["delicate"]),
-            float(data["crush_probability"]),
-            tuple((str(t), float(lo), float(hi)) for t, lo, hi in data["sectors"]),
-            tuple(data.get("clear", ())),
-        )
 
 
 def problem_pddl(model: Model, name: str) -> str:

@@ -7,10 +7,11 @@
   (``domains.cluttered_table.model``) tries top grasps only, whose fingers close along a heading
   in that trajectory's sector (:func:`sector_grasps`); every other pick tries the default grasps.
   IK, motion planning, collision checks and obstruction facts are the same for all;
-- ``outcomes``: every concretization carries this domain's abstract effects
-  (:func:`.model.outcomes`) instead of ``common.pick_place``'s default ones, so a policy file
-  records the PPDDL's changes. ``place``: ``pose_side`` is the side area, ``pose_bin`` the bin,
-  through ``PickPlaceParams.pose_regions``.
+- ``place``: ``pose_side`` is the side area, ``pose_bin`` the bin, through
+  ``PickPlaceParams.pose_regions``.
+
+The outcomes (names, probabilities, this domain's abstract effects) come with each job step, as
+the coordinator's abstract model has them.
 
 **Slots** (the clear task): when ``params["slots"]`` lists can centres for a pose symbol, a place
 at that pose tries the free slots in their order, :data:`SLOT_CANDIDATES` candidates each (the
@@ -22,8 +23,9 @@ slot is never tried (and never names its occupant as an obstruction). Packed slo
 the bin take eight cans (corners, then edges, the middle kept free for the fingers: see
 ``layout.BIN_SLOTS``); random free poses jam it after four or five.
 
-``params`` is ``PickPlaceParams.to_plain()`` plus ``"model"``: the instance's
-:class:`~domains.cluttered_table.model.Model` as plain data, and optionally ``"slots"``:
+``params`` is ``PickPlaceParams.to_plain()`` plus ``"sectors"``: ``{trajectory: [low, high]}``,
+the heading range (degrees, modulo 180) each pick trajectory of the target stands for
+(:attr:`~domains.cluttered_table.model.Model.sectors`), and optionally ``"slots"``:
 ``{pose symbol: [[x, y], ...]}``.
 """
 
@@ -34,16 +36,14 @@ import math
 import random
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import replace
-from functools import partial
 from typing import Any
 
 from common.concrete_state import ConcreteState, Pose
 from common.pick_place import CAN_RADIUS, PICK, PLACE, PickPlaceParams, Region
 from common.refinement import ActionRef
 from common.scene import Cylinder
-from domains.cluttered_table.model import Model, outcomes
 from workers import pick_place as pp
-from workers.refiner import ActionRefiner, Candidate, RefineContext
+from workers.refiner import ActionRefiner, Candidate, Outcomes, RefineContext
 from workers.world import World
 
 SECTOR_STRATA = 4
@@ -98,16 +98,16 @@ def sector_grasps(can: Pose, cylinder: Cylinder, sector: tuple[float, float],
 
 def make_refiners(world: World, params: Mapping[str, Any]) -> dict[str, ActionRefiner]:
     """The cluttered-table refiners for ``world`` (see the module docstring)."""
-    model = Model.from_plain(params["model"])
+    sectors = {traj: (float(lo), float(hi)) for traj, (lo, hi) in params["sectors"].items()}
 
     def grasps(action: ActionRef, can: Pose, cylinder: Cylinder, robot_xy: tuple[float, float],
                rng: random.Random) -> Iterator[pp.GraspSample]:
-        sector = model.sector(PICK.bind(action)["traj"])
+        sector = sectors.get(PICK.bind(action)["traj"])
         if sector is None:
             return pp.default_grasps(action, can, cylinder, robot_xy, rng)
         return sector_grasps(can, cylinder, sector, rng)
 
-    library = pp.make_refiners(world, params, outcomes=partial(outcomes, model), grasps=grasps)
+    library = pp.make_refiners(world, params, grasps=grasps)
     slots = {pose: tuple((float(x), float(y)) for x, y in xys)
              for pose, xys in params.get("slots", {}).items()}
     if not slots:
@@ -120,22 +120,22 @@ def make_refiners(world: World, params: Mapping[str, Any]) -> dict[str, ActionRe
         if (pose, index) not in slot_places:
             variant = slot_params(base, pose, index, slots[pose][index])
             slot_places[pose, index] = pp.make_refiners(
-                world, variant.to_plain(), outcomes=partial(outcomes, model), grasps=grasps
-            )["place"]
+                world, variant.to_plain(), grasps=grasps)["place"]
         return slot_places[pose, index]
 
     fallback = library["place"]
 
-    def place(state: ConcreteState, action: ActionRef,
+    def place(state: ConcreteState, action: ActionRef, outcomes: Outcomes,
               ctx: RefineContext) -> Iterator[Candidate]:
         pose = PLACE.bind(action)["pose"]
         for index in free_slots(state, slots.get(pose, ())):
             slot_ctx = replace(ctx, seed=(ctx.seed * 1_000_003 + index + 1) % 2**31)
             yield from itertools.islice(
-                slot_place(pose, index).generate(state, action, slot_ctx), SLOT_CANDIDATES)
+                slot_place(pose, index).generate(state, action, outcomes, slot_ctx),
+                SLOT_CANDIDATES)
             if ctx.expired():
                 return
-        yield from fallback.generate(state, action, ctx)
+        yield from fallback.generate(state, action, outcomes, ctx)
 
     return dict(library) | {"place": replace(fallback, generate=place)}
 

@@ -226,7 +226,7 @@ def build_instance(params: Mapping[str, Any], seed: int) -> ProblemInstance:
         scene=scene,
         start=start_state(scene),
         refiners=DOMAIN_NAME,
-        refiner_params={"layout": layout.to_plain(), "p_upper": p_upper},
+        refiner_params={"layout": layout.to_plain()},
         outcomes=lambda action: outcomes(action, p_upper),
         domain_sizes=dict(DOMAIN_SIZES),
         goal=goal(),

@@ -1,8 +1,9 @@
 """Geometric refiners of find-the-can (worker side: PyBullet and OMPL).
 
 ``make_refiners(world, params)`` gives the refiners of ``open``, ``close`` and ``pick`` for one
-problem's world; ``params`` is the instance's plain ``refiner_params`` (the layout and
-``p_upper``).
+problem's world; ``params`` is the instance's plain ``refiner_params`` (the layout). The
+outcomes (names, probabilities, effects) come with each job step; the refiners know what each
+name means concretely.
 
 **open(drawer, can, belief)** and **close(drawer)** slide a drawer (:func:`_try_slide`): for each
 lip grasp (:func:`lip_grasps`: the gripper pointing into the cabinet and 50 degrees down, the
@@ -41,6 +42,7 @@ import math
 import random
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -48,7 +50,7 @@ import pybullet as p
 
 from common.concrete_state import ConcreteState, HeldObject, Pose
 from common.pick_place import PickPlaceParams, Region
-from common.refinement import ActionConcretization, ActionRef, OutcomeState, Segment
+from common.refinement import ActionConcretization, ActionRef, GroundOutcome, Segment
 from common.scene import Box
 from domains.find_the_can import model
 from domains.find_the_can.scene import Layout, drawer_body, hidden_flag, revealed_can_pose
@@ -58,7 +60,7 @@ from workers.concretize import Failure
 from workers.ik import IKResult, solve_ik
 from workers.motion import default_resolution, motion_is_valid, plan_motion
 from workers.pick_place import FINE_RESOLUTION, IK_ATTEMPTS, IK_TIME, quaternion_from_axes
-from workers.refiner import ActionRefiner, RefineContext
+from workers.refiner import ActionRefiner, Outcomes, RefineContext, concretization
 from workers.world import World, ee_pose, grasp_from_poses, set_config, set_state
 
 PULL_DIRECTION = (-1.0, 0.0, 0.0)
@@ -146,11 +148,10 @@ def lip_grasps(drawer_pose: Pose, half: Sequence[float], rng: random.Random
 
 @dataclass(frozen=True, eq=False)
 class _Setting:
-    """One problem's world, layout and prior, and the resolutions motions are checked at."""
+    """One problem's world and layout, and the resolutions motions are checked at."""
 
     world: World
     layout: Layout
-    p_upper: float
     resolution: tuple[float, ...]
     fine: tuple[float, ...]
     pick: ActionRefiner
@@ -315,9 +316,9 @@ def _slides(setting: _Setting, state: ConcreteState, drawer: str, target_x: floa
 
 
 def _generate_open(setting: _Setting, state: ConcreteState, action: ActionRef,
+                   expected: Outcomes,
                    ctx: RefineContext) -> Iterator[ActionConcretization | Failure]:
     drawer, can, _ = model.open_args(action)
-    expected = model.outcomes(action, setting.p_upper)
     target_x = setting.layout.open_drawer_pose(drawer).position[0]
     for body, slide in _slides(setting, state, drawer, target_x, ctx):
         if isinstance(slide, Failure):
@@ -340,17 +341,13 @@ def _generate_open(setting: _Setting, state: ConcreteState, action: ActionRef,
             "empty": ConcreteState(robot, objects, None, state.flags),
         }
         values = slide.values + ((f"{body}_pose", tuple(slide.released.to_list())),)
-        yield ActionConcretization(
-            action, values, slide.segments,
-            tuple(OutcomeState(o.name, o.probability, o.effect, successors[o.name])
-                  for o in expected),
-        )
+        yield concretization(action, values, slide.segments, successors, expected)
 
 
 def _generate_close(setting: _Setting, state: ConcreteState, action: ActionRef,
+                    expected: Outcomes,
                     ctx: RefineContext) -> Iterator[ActionConcretization | Failure]:
     (drawer,) = model.close_args(action)
-    (ok,) = model.outcomes(action, setting.p_upper)
     target_x = setting.layout.closed_drawer_pose(drawer).position[0]
     for body, slide in _slides(setting, state, drawer, target_x, ctx):
         if isinstance(slide, Failure):
@@ -360,30 +357,28 @@ def _generate_close(setting: _Setting, state: ConcreteState, action: ActionRef,
         objects += ((body, slide.released),)
         successor = ConcreteState(setting.config(slide.q_end), objects, None, state.flags)
         values = slide.values + ((f"{body}_pose", tuple(slide.released.to_list())),)
-        yield ActionConcretization(action, values, slide.segments,
-                                   (OutcomeState(ok.name, ok.probability, ok.effect, successor),))
+        yield concretization(action, values, slide.segments, {"ok": successor}, expected)
 
 
 # -- pick -----------------------------------------------------------------------------------------
 
 
 def _generate_pick(setting: _Setting, state: ConcreteState, action: ActionRef,
+                   expected: Outcomes,
                    ctx: RefineContext) -> Iterator[ActionConcretization | Failure]:
     can, _ = model.pick_args(action)
     if state.flag(hidden_flag(can)):
         yield Failure((), f"{can} has not been found")
         return
-    (ok,) = model.outcomes(action, setting.p_upper)
     inner = ActionRef("pick", (can, f"grasp_{can}", f"traj_pick_{can}"))
-    for candidate in setting.pick.generate(state, inner, ctx):
+    inner_outcomes = (GroundOutcome("ok", 1.0),)
+    for candidate in setting.pick.generate(state, inner, inner_outcomes, ctx):
         if isinstance(candidate, Failure):
             yield Failure((), candidate.reason)
             continue
         successor = candidate.outcome("ok").state
-        yield ActionConcretization(
-            action, candidate.values, candidate.segments,
-            (OutcomeState(ok.name, ok.probability, ok.effect, successor),),
-        )
+        yield concretization(action, candidate.values, candidate.segments, {"ok": successor},
+                             expected)
 
 
 # -- the library ----------------------------------------------------------------------------------
@@ -392,7 +387,6 @@ def _generate_pick(setting: _Setting, state: ConcreteState, action: ActionRef,
 def make_refiners(world: World, params: Mapping[str, Any]) -> dict[str, ActionRefiner]:
     """The open, close and pick refiners for ``world`` with the instance's ``refiner_params``."""
     layout = Layout.from_plain(params["layout"])
-    p_upper = float(params["p_upper"])
     robot = world.robot.spec
     resolution = default_resolution(robot.base_dims, len(robot.active_joints))
     fine = tuple(r * FINE_RESOLUTION / max(resolution) for r in resolution)
@@ -400,22 +394,9 @@ def make_refiners(world: World, params: Mapping[str, Any]) -> dict[str, ActionRe
     unused = Region("unused", (0.0, 0.0), (0.0, 0.0), 0.0)
     pick_params = PickPlaceParams(regions=(unused,), default_region="unused")
     pick = pick_place.make_refiners(world, pick_params.to_plain())["pick"]
-    setting = _Setting(world, layout, p_upper, resolution, fine, pick)
-
-    def outcomes(action: ActionRef):
-        return model.outcomes(action, p_upper)
-
+    setting = _Setting(world, layout, resolution, fine, pick)
     return {
-        "open": ActionRefiner(
-            "open", model.OPEN_DOMAIN_SIZE, outcomes,
-            lambda state, action, ctx: _generate_open(setting, state, action, ctx),
-        ),
-        "close": ActionRefiner(
-            "close", model.OPEN_DOMAIN_SIZE, outcomes,
-            lambda state, action, ctx: _generate_close(setting, state, action, ctx),
-        ),
-        "pick": ActionRefiner(
-            "pick", model.PICK_DOMAIN_SIZE, outcomes,
-            lambda state, action, ctx: _generate_pick(setting, state, action, ctx),
-        ),
+        "open": ActionRefiner("open", partial(_generate_open, setting)),
+        "close": ActionRefiner("close", partial(_generate_close, setting)),
+        "pick": ActionRefiner("pick", partial(_generate_pick, setting)),
     }

@@ -72,7 +72,7 @@ SPLIT = Tree(1, ((9, CHAIN), (1, Tree(10, ((1, "goal"),)))))
 @pytest.mark.parametrize("cost, first", [("sum", "o0"), ("product", "o1")])
 def test_the_loop_hands_out_the_path_its_cost_model_ranks_first(cost, first):
     instance = tree_instance(SPLIT)
-    dispatcher = FakeDispatcher(outcomes=instance.outcomes)
+    dispatcher = FakeDispatcher()
     solve = HPlan(instance, dispatcher, SolveOptions(cost=cost, time_limit=20.0))
     snaps = list(solve.run())
     assert dispatcher.submitted[0].steps[0].outcome == first

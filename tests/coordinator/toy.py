@@ -108,9 +108,9 @@ FailScript = Callable[[ActionRef, int], tuple[str, ...] | None]
 
 
 def fake_refine(job: RefinementJob, fail: FailScript, tries: dict[str, int],
-                max_steps: int | None = None,
-                named: Callable[[ActionRef], tuple[GroundOutcome, ...]] = outcomes,
-                ) -> RefinementResult:
+                max_steps: int | None = None) -> RefinementResult:
+    """Refine ``job`` the fake way (see the module docstring): every outcome the step names gets
+    the successor its effect gives."""
     atoms = atoms_of(job.start)
     concs = []
     for depth, step in enumerate(job.steps):
@@ -124,7 +124,7 @@ def fake_refine(job: RefinementJob, fail: FailScript, tries: dict[str, int],
                                     RefinementFailure(depth, facts, "scripted failure"))
         outs = tuple(
             OutcomeState(o.name, o.probability, o.effect, state_of(o.effect.apply(atoms)))
-            for o in named(step.action)
+            for o in step.outcomes
         )
         concs.append(ActionConcretization(step.action, (), (Segment(((0.0,), (0.0,))),), outs))
         atoms = list(next(o for o in outs if o.name == step.outcome).effect.apply(atoms))
@@ -146,8 +146,6 @@ class FakeDispatcher:
     """Applied to each answer until it returns something: the first answer it changes is sent
     in its place (and, for a changed attempt, the job is then lost, as the pool does when the
     real answer never comes)."""
-    outcomes: Callable[[ActionRef], tuple[GroundOutcome, ...]] = outcomes
-    """The problem's named outcomes (the toy domain's by default)."""
     in_flight: dict[str, tuple[str, RefinementJob]] = field(default_factory=dict)
     submitted: list[RefinementJob] = field(default_factory=list)
     tries: dict[str, int] = field(default_factory=dict)
@@ -186,7 +184,7 @@ class FakeDispatcher:
             if self.rng.random() < self.lose_probability:
                 out.append(JobLost(worker, job, "fake loss"))
                 continue
-            result = fake_refine(job, self.fail, self.tries, self.max_steps, self.outcomes)
+            result = fake_refine(job, self.fail, self.tries, self.max_steps)
             changed = None if self.corrupt is None or not job.steps else self.corrupt(result)
             if changed is None:
                 out.append(JobDone(worker, result))

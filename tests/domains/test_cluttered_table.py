@@ -24,7 +24,7 @@ from common.pick_place import BIN_CENTER, BIN_INNER_HALF, CAN_RADIUS
 from common.problem import DomainError, parse_overrides, problem_key
 from common.refinement import ActionRef, Budget, PathStep, RefinementJob
 from coordinator.ssp.lao import LAOStar
-from domains.cluttered_table import DOMAIN, layout, model
+from domains.cluttered_table import DOMAIN, layout, layout_and_model, model
 from domains.registry import get_domain
 from tests.domains.support import action_ref as _ref
 from tests.domains.support import task_of as _task
@@ -228,7 +228,7 @@ def test_named_outcomes_match_the_ppddl_in_every_state_the_policy_reaches(n, p, 
     instance = DOMAIN.build_instance(
         {"n_cans": n, "crush_probability": p, "delicate_fraction": fraction}, seed)
     task = _task(instance)
-    m = model.Model.from_plain(instance.refiner_params["model"])
+    _, m = layout_and_model(instance.params, seed)
     neighbours = layout.generate_layout(n, fraction, seed).neighbours
     # Failure facts as refinement reports them (each sector of the target obstructed by some of
     # its neighbours), then a few more at random.
@@ -307,7 +307,8 @@ def _rtl_path(task, instance, solver, state, follow):
         matched = {m.name: m for m in match_outcomes(task, state, a,
                                                      instance.outcomes(_ref(task, a)))}
         name = follow if follow in matched else "ok"
-        steps.append(PathStep(_ref(task, a), name))
+        ref = _ref(task, a)
+        steps.append(PathStep(ref, name, instance.outcomes(ref)))
         state = matched[name].successor
         states.append(state)
     return steps, states
@@ -356,7 +357,8 @@ def test_cluttered_15_is_refined_after_the_obstructions_are_discovered(cache, re
     crushed = [s.action.args[0] for s in steps if s.outcome == "crushed"]
     assert crushed and set(crushed) <= set(lay.delicate) and steps[-1].action.args[0] == "target"
     for can in crushed:
-        assert PathStep(ActionRef("place", (can, "pose_bin", f"traj_bin_{can}")), "ok") in steps
+        place = ActionRef("place", (can, "pose_bin", f"traj_bin_{can}"))
+        assert PathStep(place, "ok", instance.outcomes(place)) in steps
     t0 = time.perf_counter()
     branch = refine_path(_job(instance, instance.start, steps, "crushed", 99), cache)
     timings.append((len(steps), branch.status, round(time.perf_counter() - t0, 3)))
@@ -379,8 +381,9 @@ def _clear_path(m, follow):
     state, steps = m.init, []
     while (a := plan.action_for(state, None)) is not None:
         outcomes = {o.name: o for o in m.outcomes(state, a)}
-        name = follow(m.action_ref(a), outcomes)
-        steps.append(PathStep(m.action_ref(a), name))
+        ref = m.action_ref(a)
+        name = follow(ref, outcomes)
+        steps.append(PathStep(ref, name, m.instance.outcomes(ref)))
         state = outcomes[name].successor
     return steps, state
 
@@ -583,7 +586,7 @@ def test_clear_outcomes_match_the_ppddl_in_every_state_the_policy_reaches(k, ext
     instance = DOMAIN.build_instance({"task": "clear", "n_clear": k, "n_cans": k + extra,
                                       "crush_probability": p}, seed)
     task = _task(instance)
-    m = model.Model.from_plain(instance.refiner_params["model"])
+    _, m = layout_and_model(instance.params, seed)
     solver = LAOStar(task)
     assert solver.solve(task.init).goal_probability == pytest.approx(1.0)
     # Failure facts a refinement could report: a bystander in a can's way (it becomes movable),

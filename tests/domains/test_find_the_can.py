@@ -57,7 +57,8 @@ def _policy_paths(instance) -> list[tuple[float, tuple[PathStep, ...]]]:
             return
         ref = _ref(task, action)
         for m in match_outcomes(task, state, action, instance.outcomes(ref)):
-            walk(m.successor, probability * m.probability, steps + (PathStep(ref, m.name),))
+            step = PathStep(ref, m.name, instance.outcomes(ref))
+            walk(m.successor, probability * m.probability, steps + (step,))
 
     walk(task.init, 1.0, ())
     return paths
@@ -90,7 +91,9 @@ def test_instances_are_plain_data_with_stable_keys():
     assert instance.goal.atoms == ("(holding can)",)
     assert [c.type for c in instance.goal.conditions] == ["held"]
     packed = msgpack.unpackb(msgpack.packb(dict(instance.refiner_params)), raw=False)
-    assert packed["p_upper"] == 0.6
+    assert set(packed) == {"layout"}  # the prior reaches workers in each step's outcomes
+    assert [o.probability for o in instance.outcomes(ActionRef("open", ("upper", "can", "prior")))
+            ] == [0.6, 0.4]
     assert instance.key == DOMAIN.build(seed=3).key
     assert instance.key != DOMAIN.build(seed=4).key
     assert DOMAIN.build("find-the-can-lower-likely").key != DOMAIN.build().key
@@ -362,8 +365,8 @@ def test_a_hidden_can_cannot_be_picked(cache):
     from workers.refine_path import refine_path
 
     instance = DOMAIN.build()
-    result = refine_path(_job(instance, [PathStep(ActionRef("pick", ("can", "upper")), "ok")]),
-                         cache)
+    pick = ActionRef("pick", ("can", "upper"))
+    result = refine_path(_job(instance, [PathStep(pick, "ok", instance.outcomes(pick))]), cache)
     assert result.status == "failed" and result.failure.depth == 0
     assert "has not been found" in result.failure.reason
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import msgpack
 import pytest
 
-from common.refinement import Budget
+from common.refinement import PROTOCOL_VERSION, Budget
 from common.transport import LEASE_MS, Keys, free_tcp_endpoint
 from coordinator.local_workers import LocalWorkers
 from coordinator.worker_pool import JobLost, WorkerJoined, WorkerLeft
@@ -40,7 +40,7 @@ def test_both_workers_join_and_say_who_they_are(cluster):
     infos = _until_hellos(cluster, 2)
     assert sorted(i.pid for i in infos) == sorted(cluster.workers.pids)
     for info in infos:
-        assert info.state == "idle" and info.protocol == 1
+        assert info.state == "idle" and info.protocol == PROTOCOL_VERSION
         assert "pick_place" in info.refiners
         json.dumps(info.to_plain())  # what GET /v1/workers will serve
     assert sorted(cluster.pool.idle_workers()) == sorted(cluster.worker_ids)

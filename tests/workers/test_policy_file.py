@@ -26,6 +26,7 @@ from common.refinement import (
     ActionConcretization,
     ActionRef,
     Effect,
+    GroundOutcome,
     OutcomeState,
     PathStep,
     RefinementJob,
@@ -154,7 +155,8 @@ def test_policy_from_a_refined_path_branches_at_every_outcome():
         (OutcomeState("ok", 1.0, Effect(("(at can1 pose_bin)", "(handempty)"),
                                         ("(holding can1)",)), START),),
     )
-    steps = (PathStep(pick.action, "ok"), PathStep(place.action, "ok"))
+    steps = tuple(PathStep(c.action, "ok", tuple(GroundOutcome(o.name, o.probability, o.effect)
+                                                 for o in c.outcomes)) for c in (pick, place))
     job = RefinementJob("j", "k", "pick_place", SCENE, START, steps)
     result = RefinementResult("j", 0, "refined", (pick, place))
     policy = policy_from_path(job, result, goal=bin_goal("can1"), root_atoms=("(handempty)",))

@@ -41,7 +41,7 @@ from common.refinement import (
 from common.scene import Scene, panda_robot
 from workers.concretize import Failure
 from workers.refine_path import JobError, refine_path
-from workers.refiner import ActionRefiner, RefinerContractError, step_seed
+from workers.refiner import ActionRefiner, RefinerContractError, concretization, step_seed
 from workers.world_cache import UnknownDomainError, WorldCache, resolve_builtin
 
 SCENE = Scene((), panda_robot())
@@ -52,33 +52,43 @@ def _state(**flags) -> ConcreteState:
     return ConcreteState.make(RobotConfig(HOME), flags=flags)
 
 
-def _refiner(schema, options, feasible=lambda s, v: True, facts=lambda s, v: (), *,
-             outcome_names=("ok",), size=5, broken=None):
-    """A lambda refiner choosing ``options`` in order; successor flag ``schema`` = value, and for
-    an outcome other than the first also ``<schema>_<outcome>`` = True."""
-    n = len(outcome_names)
-    expected = tuple(GroundOutcome(name, 1.0 / n, Effect((f"({schema} {name})",))) for name in outcome_names)
+def _outcomes(schema, names=("ok",)):
+    """Named outcomes of equal probability, each adding ``(<schema> <name>)``."""
+    return tuple(GroundOutcome(name, 1.0 / len(names), Effect((f"({schema} {name})",)))
+                 for name in names)
 
-    def generate(state, action, ctx):
+
+def _refiner(schema, options, feasible=lambda s, v: True, facts=lambda s, v: (), *,
+             knows=None, broken=None):
+    """A lambda refiner choosing ``options`` in order; successor flag ``schema`` = value, and for
+    an outcome other than the first also ``<schema>_<outcome>`` = True. It knows the outcome
+    names ``knows`` (default: whatever the step names)."""
+
+    def generate(state, action, expected, ctx):
         for v in options:
             if not feasible(state, v):
                 yield Failure(tuple(facts(state, v)), f"{schema}={v} infeasible")
                 continue
             flags = dict(state.flags)
             flags[schema] = v
-            succ = []
-            for o in expected:
+            successors = {}
+            for i, o in enumerate(expected):
+                if knows is not None and o.name not in knows:
+                    continue
                 f = dict(flags)
-                if o.name != outcome_names[0]:
+                if i:
                     f[f"{schema}_{o.name}"] = True
-                succ.append(OutcomeState(o.name, o.probability, o.effect, _state(**f)))
-            if broken == "missing-outcome":
-                succ = succ[:1]
+                successors[o.name] = _state(**f)
             start = (9.0,) * 7 if broken == "bad-start" else HOME
-            yield ActionConcretization(action, ((schema, float(v)),),
-                                       (Segment((start, HOME)),), tuple(succ))
+            segments = (Segment((start, HOME)),)
+            if broken == "missing-outcome":
+                o = expected[0]
+                yield ActionConcretization(action, ((schema, float(v)),), segments, (
+                    OutcomeState(o.name, o.probability, o.effect, successors[o.name]),))
+                continue
+            yield concretization(action, ((schema, float(v)),), segments, successors, expected)
 
-    return ActionRefiner(schema, size, lambda a: expected, generate)
+    return ActionRefiner(schema, generate)
 
 
 def _cache(library):
@@ -91,8 +101,11 @@ def _job(steps, **kw) -> RefinementJob:
     return RefinementJob("job-1", "problem-1", "lambda", SCENE, _state(), tuple(steps), **kw)
 
 
-def _step(schema, outcome="ok"):
-    return PathStep(ActionRef(schema, (f"{schema}_arg",)), outcome)
+def _step(schema, outcome="ok", names=None):
+    """A step of ``schema`` following ``outcome``; its outcomes ``names`` (default ``ok``, and
+    ``outcome`` when it is another)."""
+    names = names or (("ok",) if outcome == "ok" else ("ok", outcome))
+    return PathStep(ActionRef(schema, (f"{schema}_arg",)), outcome, _outcomes(schema, names))
 
 
 def test_refine_path_finds_the_one_feasible_combination():
@@ -110,10 +123,7 @@ def test_refine_path_finds_the_one_feasible_combination():
 
 
 def test_every_outcome_has_a_successor_and_the_path_follows_the_chosen_one():
-    library = {
-        "pick": _refiner("pick", [1], outcome_names=("ok", "crushed")),
-        "place": _refiner("place", [2]),
-    }
+    library = {"pick": _refiner("pick", [1]), "place": _refiner("place", [2])}
     job = _job([_step("pick", "crushed"), _step("place")])
     result = refine_path(job, _cache(library))
     pick, place = result.concretizations
@@ -143,11 +153,11 @@ def test_failure_reports_depth_facts_and_the_prefix():
 
 
 def test_time_budget_gives_a_timeout_result():
-    def forever(state, action, ctx):
+    def forever(state, action, outcomes, ctx):
         while True:
             yield Failure(("(slow)",))
 
-    slow = ActionRefiner("slow", 1, lambda a: (GroundOutcome("ok", 1.0),), forever)
+    slow = ActionRefiner("slow", forever)
     job = _job([_step("slow")], budget=Budget(samples_per_action=10**9, max_time=0.2))
     result = refine_path(job, _cache({"slow": slow}))
     assert result.status == "timeout" and result.failure is not None
@@ -155,10 +165,15 @@ def test_time_budget_gives_a_timeout_result():
 
 
 def test_a_concretization_missing_an_outcome_breaks_the_contract():
-    library = {"pick": _refiner("pick", [1], outcome_names=("ok", "crushed"),
-                                broken="missing-outcome")}
+    library = {"pick": _refiner("pick", [1], broken="missing-outcome")}
     with pytest.raises(RefinerContractError, match="outcomes"):
-        refine_path(_job([_step("pick")]), _cache(library))
+        refine_path(_job([_step("pick", names=("ok", "crushed"))]), _cache(library))
+
+
+def test_an_outcome_the_refiner_does_not_know_breaks_the_contract():
+    library = {"pick": _refiner("pick", [1], knows=("ok",))}
+    with pytest.raises(RefinerContractError, match=r"no concrete successor .*'crushed'"):
+        refine_path(_job([_step("pick", "crushed")]), _cache(library))
 
 
 def test_a_trajectory_must_start_at_the_states_configuration():
@@ -167,12 +182,19 @@ def test_a_trajectory_must_start_at_the_states_configuration():
         refine_path(_job([_step("pick")]), _cache(library))
 
 
-def test_unknown_schema_or_outcome_is_a_job_error():
+def test_unknown_schema_is_a_job_error():
     library = {"pick": _refiner("pick", [1])}
     with pytest.raises(JobError, match="no refiner"):
         refine_path(_job([_step("fly")]), _cache(library))
-    with pytest.raises(JobError, match="crushed"):
-        refine_path(_job([_step("pick", "crushed")]), _cache(library))
+
+
+def test_a_step_follows_one_of_its_own_outcomes():
+    with pytest.raises(ValueError, match="crushed"):
+        PathStep(ActionRef("pick", ("a",)), "crushed", _outcomes("pick"))
+    with pytest.raises(WireFormatError, match="crushed"):
+        data = _job([_step("pick")]).to_plain()
+        data["steps"][0]["outcome"] = "crushed"
+        RefinementJob.from_plain(data)
 
 
 def test_world_cache_builds_once_per_problem_and_rebuilds_on_a_new_scene():
@@ -224,10 +246,11 @@ def test_job_round_trips_through_msgpack():
 
 
 def test_result_round_trips_through_msgpack():
-    library = {"pick": _refiner("pick", [1], outcome_names=("ok", "crushed")),
+    library = {"pick": _refiner("pick", [1]),
                "move": _refiner("move", [0], feasible=lambda s, v: False,
                                 facts=lambda s, v: ["(blocked)"])}
-    for steps in ([_step("pick")], [_step("pick"), _step("move")]):
+    pick = _step("pick", names=("ok", "crushed"))
+    for steps in ([pick], [pick, _step("move")]):
         result = refine_path(_job(steps), _cache(library))
         assert RefinementResult.from_msgpack(result.to_msgpack()) == result
 

@@ -10,6 +10,7 @@ from common.pick_place import (
     BIN_CENTER,
     BIN_INNER_HALF,
     example_problem,
+    outcomes,
     pick_place_scene,
     start_state,
 )
@@ -106,11 +107,11 @@ def _surrounded():
 
 def test_surrounded_can_fails_at_its_depth_with_obstruction_facts(cache):
     problem = _surrounded()
-    steps = (
-        PathStep(ActionRef("pick", ("can1", "grasp_can1", "traj_can1")), "ok"),
-        PathStep(ActionRef("place", ("can1", "pose_bin", "traj_bin")), "ok"),
-        PathStep(ActionRef("pick", ("red", "grasp_red", "traj_red")), "ok"),
-    )
+    steps = tuple(PathStep(a, "ok", outcomes(a, problem.params)) for a in (
+        ActionRef("pick", ("can1", "grasp_can1", "traj_can1")),
+        ActionRef("place", ("can1", "pose_bin", "traj_bin")),
+        ActionRef("pick", ("red", "grasp_red", "traj_red")),
+    ))
     job = RefinementJob("surrounded", "surrounded", "pick_place", problem.scene,
                         start_state(problem.scene), steps, seed=0,
                         budget=Budget(samples_per_action=2, max_time=30.0, motion_time=0.5),
@@ -126,7 +127,8 @@ def test_surrounded_can_fails_at_its_depth_with_obstruction_facts(cache):
 
 def test_place_without_holding_the_can_fails_with_no_facts(cache):
     example = example_problem("can1", delicate=False)
-    steps = (PathStep(ActionRef("place", ("can1", "pose_bin", "t")), "ok"),)
+    place = ActionRef("place", ("can1", "pose_bin", "t"))
+    steps = (PathStep(place, "ok", outcomes(place, example.problem.params)),)
     result = refine_path(_job(example, steps=steps, key="no-hold"), cache)
     assert result.status == "failed" and result.failure.depth == 0
     assert result.failure.facts == () and "does not hold can1" in result.failure.reason
