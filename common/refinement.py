@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import msgpack
@@ -297,27 +297,35 @@ def _plain_params(params: Mapping[str, Any]) -> dict[str, Any]:
 class RefinementJob:
     """Refine an RTL path's unrefined suffix ``steps`` from concrete state ``start``.
 
-    Everything a stateless worker needs is here: ``problem_key`` names the world to build or reuse
-    (equal keys must mean equal ``scene`` and ``params``), ``domain`` names the refiner library
-    (resolved by the worker, see ``workers.world_cache``) and ``params`` is that library's
-    problem-level plain data (e.g. which cans are delicate; given as a mapping, kept as sorted
-    ``(key, value)`` pairs in wire form); ``seed`` makes the job reproducible
-    up to time budgets; ``(job_id, attempt)`` identifies the answer.
+    Everything a stateless worker needs is here, or named: ``scene_digest``
+    (:meth:`~common.scene.Scene.digest`) names the world to build or reuse, and ``scene`` is
+    that world, left out (``None``) when the worker is known to hold it already (its answers
+    say which scenes it holds, :attr:`RefinementResult.scenes`); ``domain`` names the refiner
+    library (resolved by the worker, see ``workers.world_cache``) and ``params`` is that
+    library's problem-level plain data (e.g. slot positions; given as a mapping, kept as sorted
+    ``(key, value)`` pairs in wire form); ``problem_key`` says which problem the job is for (logs,
+    and the coordinator's worker preference); ``seed`` makes the job reproducible up to time
+    budgets; ``(job_id, attempt)`` identifies the answer.
     """
 
     job_id: str
     problem_key: str
     domain: str
-    scene: Scene
+    scene: Scene | None
     start: ConcreteState
     steps: tuple[PathStep, ...]
     seed: int = 0
     budget: Budget = Budget()
     params: tuple[tuple[str, Any], ...] = ()
     attempt: int = 0
+    scene_digest: str = ""
     version: int = PROTOCOL_VERSION
 
     def __post_init__(self) -> None:
+        if self.scene is not None:  # the scene decides (so replace(job, scene=...) stays true)
+            object.__setattr__(self, "scene_digest", self.scene.digest())
+        elif not self.scene_digest:
+            raise ValueError("a job needs its scene or the scene's digest")
         object.__setattr__(self, "steps", tuple(self.steps))
         params = self.params if isinstance(self.params, Mapping) else dict(self.params)
         object.__setattr__(self, "params", tuple(sorted(_plain_params(params).items())))
@@ -336,7 +344,8 @@ class RefinementJob:
             "problem_key": self.problem_key,
             "domain": self.domain,
             "params": _plain_params(self.params_dict),
-            "scene": self.scene.to_plain(),
+            "scene_digest": self.scene_digest,
+            "scene": None if self.scene is None else self.scene.to_plain(),
             "start": self.start.to_plain(),
             "steps": [s.to_plain() for s in self.steps],
             "seed": self.seed,
@@ -352,11 +361,12 @@ class RefinementJob:
         _check_version(data, "refinement-job")
         try:
             b = data["budget"]
-            return cls(
+            job = cls(
                 job_id=str(data["job_id"]),
                 problem_key=str(data["problem_key"]),
                 domain=str(data["domain"]),
-                scene=Scene.from_plain(data["scene"]),
+                scene=None if data["scene"] is None else Scene.from_plain(data["scene"]),
+                scene_digest=str(data["scene_digest"]),
                 start=ConcreteState.from_plain(data["start"]),
                 steps=tuple(PathStep.from_plain(s) for s in data["steps"]),
                 seed=int(data["seed"]),
@@ -369,6 +379,14 @@ class RefinementJob:
             raise
         except (KeyError, TypeError, IndexError, ValueError) as exc:
             raise WireFormatError(f"malformed refinement job: {exc!r}") from exc
+        if job.scene_digest != str(data["scene_digest"]):
+            raise WireFormatError(f"the job's scene has digest {job.scene_digest}, not the "
+                                  f"{data['scene_digest']} it names")
+        return job
+
+    def without_scene(self) -> RefinementJob:
+        """The same job naming its scene by digest only (for a worker that holds it)."""
+        return replace(self, scene=None)
 
     def to_msgpack(self) -> bytes:
         return msgpack.packb(self.to_plain(), use_bin_type=True)
@@ -394,7 +412,7 @@ class RefinementFailure:
     reason: str = ""
 
 
-Status = Literal["refined", "failed", "timeout"]
+Status = Literal["refined", "failed", "timeout", "missing-scene"]
 
 
 @dataclass(frozen=True)
@@ -404,9 +422,12 @@ class RefinementResult:
     - ``refined``: ``concretizations`` has one entry per step; step ``i + 1`` starts from the
       successor of the outcome step ``i`` follows;
     - ``failed`` / ``timeout``: ``concretizations`` is the refined prefix that led to
-      ``failure.depth`` (so ``len(concretizations) == failure.depth`` when the depth is known).
+      ``failure.depth`` (so ``len(concretizations) == failure.depth`` when the depth is known);
+    - ``missing-scene``: the job named a scene by digest that the worker does not hold (it was
+      not run; send it again with its scene).
 
-    ``samples_per_depth`` counts the candidates drawn at each step, ``time_s`` the wall-clock time.
+    ``samples_per_depth`` counts the candidates drawn at each step, ``time_s`` the wall-clock
+    time, ``scenes`` the digests of the scenes the worker holds after the job.
     """
 
     job_id: str
@@ -416,6 +437,7 @@ class RefinementResult:
     failure: RefinementFailure | None = None
     samples_per_depth: tuple[int, ...] = field(default=())
     time_s: float = 0.0
+    scenes: tuple[str, ...] = ()
     version: int = PROTOCOL_VERSION
 
     @property
@@ -437,6 +459,7 @@ class RefinementResult:
             },
             "samples_per_depth": list(self.samples_per_depth),
             "time_s": self.time_s,
+            "scenes": list(self.scenes),
         }
 
     @classmethod
@@ -445,7 +468,7 @@ class RefinementResult:
         try:
             f = data["failure"]
             status = data["status"]
-            if status not in ("refined", "failed", "timeout"):
+            if status not in ("refined", "failed", "timeout", "missing-scene"):
                 raise WireFormatError(f"unknown refinement status {status!r}")
             return cls(
                 job_id=str(data["job_id"]),
@@ -459,6 +482,7 @@ class RefinementResult:
                 ),
                 samples_per_depth=tuple(int(n) for n in data["samples_per_depth"]),
                 time_s=float(data["time_s"]),
+                scenes=tuple(str(d) for d in data.get("scenes", ())),
             )
         except WireFormatError:
             raise

@@ -18,6 +18,8 @@ vector and the :class:`~common.concrete_state.RobotConfig` stored in concrete st
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -209,6 +211,16 @@ class Scene:
     def movable_names(self) -> tuple[str, ...]:
         """Names of the movable bodies, in scene order."""
         return tuple(b.name for b in self.bodies if b.movable)
+
+    def digest(self) -> str:
+        """A stable hash of the whole scene (equal scenes, equal digests, in any process): the
+        key workers cache worlds by, so a job can name its scene instead of carrying it."""
+        cached = self.__dict__.get("_digest")
+        if cached is None:
+            text = json.dumps(self.to_plain(), sort_keys=True, separators=(",", ":"))
+            cached = hashlib.blake2b(text.encode(), digest_size=12).hexdigest()
+            object.__setattr__(self, "_digest", cached)  # a cache, not a field
+        return cached
 
     def to_plain(self) -> dict:
         """JSON-ready dict (the policy file's ``scene``); inverse of :meth:`from_plain`."""

@@ -12,6 +12,10 @@ a thread-safe queue. Every state change happens in the caller's thread, inside :
 Semantics:
 
 - one job per worker at a time; :meth:`submit` returns ``None`` when no worker is idle;
+- scenes: every answer lists the scenes its worker holds (:attr:`WorkerInfo.scenes`); a job goes
+  to a worker that holds its scene when one is idle, and then without the scene (its digest
+  names it). A worker that answers ``missing-scene`` gets the same job again with its scene; the
+  caller never sees that answer;
 - a job is *lost* (:class:`JobLost`) when its worker leaves (its liveliness token goes: the process
   ended, or was stopped or cut off for longer than the lease; a worker stuck in a native call
   keeps its token, since zenoh's threads still run) or when no answer came within
@@ -68,7 +72,8 @@ class WorkerInfo:
     no job until it answers). ``host``, ``pid``, ``refiners`` and ``protocol`` come from the
     worker's hello (``None`` until it has answered; ``host`` and ``pid`` are read from the id
     before that when it has the default form). ``jobs_done`` counts the results received from it
-    (stale ones included). Times are seconds since the epoch.
+    (stale ones included), ``busy_s`` the seconds it has held jobs, ``scenes`` the digests of
+    the scenes its last answer said it holds. Times are seconds since the epoch.
     """
 
     worker_id: str
@@ -83,6 +88,8 @@ class WorkerInfo:
     job_sent_at: float | None = None
     jobs_done: int = 0
     last_result_at: float | None = None
+    busy_s: float = 0.0
+    scenes: list[str] = field(default_factory=list)
 
     def to_plain(self) -> dict:
         """The fields as a JSON-able dict."""
@@ -94,6 +101,7 @@ class _Lease:
     job: RefinementJob
     sent_at: float  # wall clock, for WorkerInfo
     deadline: float  # monotonic
+    started: float = field(default_factory=time.monotonic)
 
 
 @dataclass
@@ -107,6 +115,12 @@ class _Worker:
     @property
     def idle(self) -> bool:
         return self.lease is None and self.overdue is None
+
+    def end_lease(self) -> None:
+        """Count the lease's time as busy and drop it."""
+        if self.lease is not None:
+            self.info.busy_s += time.monotonic() - self.lease.started
+            self.lease = None
 
 
 class WorkerPool:
@@ -148,7 +162,8 @@ class WorkerPool:
         """Send ``job`` to an idle worker and return its id, or ``None`` if none is idle.
 
         With ``worker_id``, only that worker is considered. Otherwise the pool prefers a worker
-        that last ran the same problem (its world is cached), then the one idle the longest. A
+        that holds the job's scene (it is sent without it), then one that last ran the same
+        problem, then the one idle the longest. A
         worker whose hello says it speaks another job protocol is never chosen; the refiner
         libraries in a hello (:attr:`WorkerInfo.refiners`) are information only: a worker given a
         job it cannot load answers with a ``worker error`` result. ``ValueError`` if
@@ -165,10 +180,12 @@ class WorkerPool:
             candidates = [w for w in candidates if w.info.worker_id == worker_id]
         if not candidates:
             return None
-        chosen = min(candidates, key=lambda w: (w.last_problem != job.problem_key, w.idle_since))
+        digest = job.scene_digest
+        chosen = min(candidates, key=lambda w: (digest not in w.info.scenes,
+                                                w.last_problem != job.problem_key, w.idle_since))
         target = chosen.info.worker_id
-        self._session.put(self._keys.job(target), job.to_msgpack(),
-                          congestion_control=zenoh.CongestionControl.BLOCK)
+        wire = job.without_scene() if digest in chosen.info.scenes else job
+        self._send(target, wire)
         sent_at = time.time()
         chosen.lease = _Lease(job, sent_at, time.monotonic() + job.budget.max_time + self.grace)
         chosen.last_problem = job.problem_key
@@ -177,6 +194,14 @@ class WorkerPool:
             "busy", job.job_id, job.attempt, sent_at)
         log.debug("job %s (attempt %d) sent to %s", job.job_id, job.attempt, target)
         return target
+
+    def _send(self, worker_id: str, job: RefinementJob) -> None:
+        self._session.put(self._keys.job(worker_id), job.to_msgpack(),
+                          congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def wake(self) -> None:
+        """Make a waiting :meth:`events` return now (callable from any thread)."""
+        self._inbox.put(("wake",))
 
     def events(self, timeout: float) -> list[PoolEvent]:
         """What happened since the last call (in order), waiting up to ``timeout`` seconds for
@@ -187,8 +212,7 @@ class WorkerPool:
             self._drain()
             self._expire()
             if self._pending:
-                events, self._pending = self._pending, []
-                return events
+                return self._take_pending()
             now = time.monotonic()
             if now >= end:
                 return []
@@ -197,7 +221,13 @@ class WorkerPool:
                 item = self._inbox.get(timeout=max(wake - now, 0.0))
             except queue.Empty:
                 continue
+            if item[0] == "wake":
+                return self._take_pending()
             self._handle(item)
+
+    def _take_pending(self) -> list[PoolEvent]:
+        events, self._pending = self._pending, []
+        return events
 
     def idle_workers(self) -> list[str]:
         """Ids of the workers that can take a job now (as of the last :meth:`events` or
@@ -319,12 +349,19 @@ class WorkerPool:
         worker = self._workers.get(worker_id)
         stale = True
         if worker is not None:
+            worker.info.scenes = list(result.scenes)
+            lease = worker.lease
+            current = lease is not None and (lease.job.job_id, lease.job.attempt) == answer
+            if current and result.status == "missing-scene" and lease.job.scene is not None:
+                log.info("worker %s lacks the scene of job %s: sending it", worker_id,
+                         result.job_id)
+                self._send(worker_id, lease.job)
+                return
             worker.info.jobs_done += 1
             worker.info.last_result_at = time.time()
-            lease = worker.lease
-            if lease is not None and (lease.job.job_id, lease.job.attempt) == answer:
+            if current:
                 stale = False
-                worker.lease = None
+                worker.end_lease()
             elif worker.overdue == answer:
                 worker.overdue = None
             if worker.idle:
@@ -341,7 +378,7 @@ class WorkerPool:
             if lease is None or now < lease.deadline:
                 continue
             job = lease.job
-            worker.lease = None
+            worker.end_lease()
             worker.overdue = (job.job_id, job.attempt)
             _set_idle_state(worker)
             allowed = job.budget.max_time + self.grace

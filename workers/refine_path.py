@@ -8,7 +8,7 @@ scene, start state, the steps with the outcome followed at each, seed, budget) a
 concretized, with the failure facts its refiner reported (see
 :class:`~common.refinement.RefinementResult`).
 
-Nothing survives a call but the cached world: the same job gives the same answer on any worker,
+Nothing survives a call but the cached worlds: the same job gives the same answer on any worker,
 up to what the time budget lets the search reach (a job may run more than once; the coordinator
 merges results by ``(job_id, attempt)``).
 """
@@ -38,13 +38,14 @@ class JobError(ValueError):
 def refine_path(job: RefinementJob, world_cache: WorldCache) -> RefinementResult:
     """Concretize ``job.steps`` from ``job.start`` within ``job.budget`` (see module docstring).
 
-    Raises :class:`JobError` when a step's schema has no refiner or its outcome is not one of
-    the action's outcomes; refiner programming errors
+    Raises :class:`JobError` when a step's schema has no refiner,
+    :class:`~workers.world_cache.MissingScene` when the job names a scene the cache does not
+    hold without carrying it; refiner programming errors
     (:class:`~workers.refiner.RefinerContractError`) propagate too.
     """
     t0 = time.perf_counter()
     loaded = world_cache.get(job)
-    spec = job.scene.robot
+    spec = loaded.scene.robot
 
     def config_of(state):
         return spec.vector_from_config(state.robot)
@@ -89,4 +90,5 @@ def refine_path(job: RefinementJob, world_cache: WorldCache) -> RefinementResult
         failure=failure,
         samples_per_depth=result.samples_per_depth,
         time_s=elapsed,
+        scenes=world_cache.digests(),
     )

@@ -22,7 +22,9 @@ Failures never end the worker: a job payload that does not decode, or a job that
 refiner) is answered with a ``failed`` result whose failure has depth ``None``, no facts and a
 reason starting ``worker error:`` (the traceback is logged at WARNING); a payload without a
 readable job id is logged and dropped. After an unexpected refiner exception the cached worlds are
-released, so the next job starts from a freshly built world.
+released, so the next job starts from a freshly built world. A job naming a scene this worker
+does not hold, without carrying it, is answered ``missing-scene`` (the coordinator sends it again
+with the scene). Every answer lists the scenes the worker holds.
 
 Stopping: SIGTERM or SIGINT (when :func:`run_worker` runs in the main thread), the ``stop`` event,
 or the ``parent_pid`` process going away. The job in progress is abandoned (the coordinator sees
@@ -65,7 +67,7 @@ from common.transport import (
 )
 from workers.quiet_import import import_pybullet
 from workers.refine_path import JobError, refine_path
-from workers.world_cache import UnknownDomainError, WorldCache, known_refiners
+from workers.world_cache import MissingScene, UnknownDomainError, WorldCache, known_refiners
 
 log = logging.getLogger(__name__)
 
@@ -79,7 +81,8 @@ class _Abandon(BaseException):
     refiners catching ``Exception`` do not swallow it)."""
 
 
-def error_result(job_id: str, attempt: int, reason: str, time_s: float = 0.0) -> RefinementResult:
+def error_result(job_id: str, attempt: int, reason: str, time_s: float = 0.0,
+                 scenes: tuple[str, ...] = ()) -> RefinementResult:
     """The answer to a job the worker could not run: ``failed``, depth ``None``, no facts."""
     return RefinementResult(
         job_id=job_id,
@@ -88,6 +91,7 @@ def error_result(job_id: str, attempt: int, reason: str, time_s: float = 0.0) ->
         concretizations=(),
         failure=RefinementFailure(None, (), f"worker error: {reason}"),
         time_s=time_s,
+        scenes=scenes,
     )
 
 
@@ -118,6 +122,11 @@ def handle_job(payload: bytes, world_cache: WorldCache) -> RefinementResult | No
         return error_result(*identity, f"unreadable job: {exc}")
     try:
         return refine_path(job, world_cache)
+    except MissingScene as exc:
+        log.info("job %s (attempt %d): %s; asking for it", job.job_id, job.attempt, exc)
+        return RefinementResult(job.job_id, job.attempt, "missing-scene", (),
+                                RefinementFailure(None, (), str(exc)),
+                                scenes=world_cache.digests())
     except Exception as exc:  # noqa: BLE001 - a job must never take the worker down
         expected = isinstance(exc, JobError | UnknownDomainError)
         log.warning("job %s (attempt %d) could not be run: %s\n%s", job.job_id, job.attempt, exc,
@@ -129,7 +138,7 @@ def handle_job(payload: bytes, world_cache: WorldCache) -> RefinementResult | No
             except Exception:  # noqa: BLE001 - a world that does not let go is dropped anyway
                 log.warning("releasing the cached worlds failed", exc_info=True)
         return error_result(job.job_id, job.attempt, f"{type(exc).__name__}: {exc}",
-                            time.perf_counter() - started)
+                            time.perf_counter() - started, world_cache.digests())
 
 
 def warm_up() -> tuple[str, ...]:

@@ -1,19 +1,20 @@
-"""The worker's per-process cache of problem worlds: built once per problem key, then reused.
+"""The worker's per-process cache of worlds: built once per scene, then reused by every job of
+every problem that has that scene.
 
-A refinement job names its problem (``problem_key``), carries the scene and the refiners'
-parameters, and names the refiner library (``domain``). :meth:`WorldCache.get` returns the loaded
-problem, building it on first use: a PyBullet world from the scene (in a DIRECT client of its
-own) and the domain's refiners for it. A worker holds one cache and passes it to every
-``refine_path`` call; nothing here is global.
+A refinement job names its scene by digest (``scene_digest``) and carries the scene itself unless
+the coordinator knows this worker holds it; it also names the refiner library (``domain``) and
+carries that library's parameters. :meth:`WorldCache.get` returns the loaded problem: the world of
+the scene (a PyBullet world in a DIRECT client of its own, built on first use) and the domain's
+refiners for it with those parameters (made once per ``(domain, params)`` on that world). A
+worker holds one cache and passes it to every ``refine_path`` call; nothing here is global.
 
-- ``capacity`` bounds how many problems stay loaded (least recently used evicted; its client is
-  disconnected). The default, 1, keeps one PyBullet client per process;
-- a job whose key is cached but whose scene or params differ is a coordinator bug: the problem is
-  rebuilt (and a warning logged) rather than refined in the wrong world;
+- ``capacity`` bounds how many worlds stay loaded: least recently used first out (its client is
+  disconnected). :meth:`digests` says which are loaded, most recent last; workers report it with
+  every answer, so the coordinator sends a scene only to a worker that lacks it;
+- a job naming a scene the cache does not hold, without the scene, is :class:`MissingScene`;
 - ``resolve(domain) -> RefinerFactory`` finds a domain's refiners; the default knows the
-  built-in libraries (:data:`BUILTIN_REFINERS`), imported lazily. A deployment with more domains
-  (their entry points) passes its own resolver; ``build(scene)`` can be replaced as well (tests
-  inject lambda worlds).
+  built-in libraries (:data:`BUILTIN_REFINERS`) and the ``stamp.refiners`` entry points,
+  imported lazily. ``build(scene)`` can be replaced as well (tests inject lambda worlds).
 """
 
 from __future__ import annotations
@@ -22,8 +23,10 @@ import importlib
 import logging
 from collections import OrderedDict
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Self
+
+import msgpack
 
 from common.refinement import RefinementJob
 from common.scene import Scene
@@ -33,10 +36,21 @@ log = logging.getLogger(__name__)
 
 BUILTIN_REFINERS: Mapping[str, str] = {"pick_place": "workers.pick_place:make_refiners"}
 """Refiner libraries known without configuration: domain name -> ``module:factory``."""
+DEFAULT_CAPACITY = 8
+"""Worlds a worker keeps loaded (a Panda world is a few MB): enough for the problems a service
+solves at once to share every worker without rebuilding."""
 
 
 class UnknownDomainError(LookupError):
     """A job names a refiner library this worker does not know."""
+
+
+class MissingScene(LookupError):
+    """A job names its scene by a digest this cache does not hold, and does not carry it."""
+
+    def __init__(self, digest: str) -> None:
+        super().__init__(f"scene {digest} is not loaded here and the job does not carry it")
+        self.digest = digest
 
 
 def known_refiners() -> dict[str, str]:
@@ -81,73 +95,81 @@ def build_pybullet(scene: Scene) -> Built:
     return world, lambda: p.disconnect(client)
 
 
+@dataclass(eq=False)
+class _LoadedWorld:
+    scene: Scene
+    world: Any
+    release: Callable[[], None]
+    libraries: dict[tuple[str, bytes], RefinerLibrary] = field(default_factory=dict)
+    """By refiner library and packed parameters."""
+
+
 @dataclass(frozen=True, eq=False)
 class LoadedProblem:
-    """A problem as the cache holds it: what it was built from, its world and its refiners."""
+    """What a job runs in: its scene's world and its domain's refiners for it."""
 
-    problem_key: str
-    domain: str
     scene: Scene
-    params: tuple[tuple[str, Any], ...]
     world: Any
     refiners: RefinerLibrary
-    release: Callable[[], None]
 
 
 class WorldCache:
-    """Loaded problems by key (see the module docstring). Use as a context manager or call
-    :meth:`close` to disconnect every client."""
+    """Loaded worlds by scene digest (see the module docstring). Use as a context manager or
+    call :meth:`close` to disconnect every client."""
 
     def __init__(
         self,
         *,
         resolve: Callable[[str], RefinerFactory] = resolve_builtin,
         build: Callable[[Scene], Built] = build_pybullet,
-        capacity: int = 1,
+        capacity: int = DEFAULT_CAPACITY,
     ) -> None:
         if capacity < 1:
             raise ValueError("capacity must be at least 1")
         self._resolve = resolve
         self._build = build
         self._capacity = capacity
-        self._loaded: OrderedDict[str, LoadedProblem] = OrderedDict()
+        self._loaded: OrderedDict[str, _LoadedWorld] = OrderedDict()
         self.builds = 0
-        """How many problems this cache has built (a measure of reuse)."""
+        """How many worlds this cache has built (a measure of reuse)."""
 
     def get(self, job: RefinementJob) -> LoadedProblem:
-        """The loaded problem of ``job``, built if it is not cached (or cached differently)."""
-        key = job.problem_key
-        loaded = self._loaded.get(key)
-        if loaded is not None:
-            same = (loaded.scene == job.scene and loaded.params == job.params
-                    and loaded.domain == job.domain)
-            if same:
-                self._loaded.move_to_end(key)
-                return loaded
-            log.warning("problem %s: job %s brings another scene or params; rebuilding",
-                        key, job.job_id)
-            self._evict(key)
-        factory = self._resolve(job.domain)
-        while len(self._loaded) >= self._capacity:
-            self._evict(next(iter(self._loaded)))
-        world, release = self._build(job.scene)
-        try:
-            refiners = factory(world, job.params_dict)
-        except BaseException:
-            release()
-            raise
-        loaded = LoadedProblem(key, job.domain, job.scene, job.params, world, refiners, release)
-        self._loaded[key] = loaded
-        self.builds += 1
-        log.info("problem %s: world built (%d bodies)", key, len(job.scene.bodies))
-        return loaded
+        """The world and refiners of ``job``, built if they are not loaded;
+        :class:`MissingScene` when the world is not loaded and the job does not carry its scene,
+        :class:`UnknownDomainError` for an unknown refiner library."""
+        digest = job.scene_digest
+        loaded = self._loaded.get(digest)
+        if loaded is None:
+            if job.scene is None:
+                raise MissingScene(digest)
+            factory = self._resolve(job.domain)  # an unknown library builds nothing
+            while len(self._loaded) >= self._capacity:
+                self._evict(next(iter(self._loaded)))
+            world, release = self._build(job.scene)
+            loaded = self._loaded[digest] = _LoadedWorld(job.scene, world, release)
+            self.builds += 1
+            log.info("scene %s: world built for %s (%d bodies)", digest, job.problem_key,
+                     len(job.scene.bodies))
+        else:
+            self._loaded.move_to_end(digest)
+            factory = None
+        library_key = (job.domain, msgpack.packb(job.params, use_bin_type=True))
+        library = loaded.libraries.get(library_key)
+        if library is None:
+            factory = factory or self._resolve(job.domain)
+            library = loaded.libraries[library_key] = factory(loaded.world, job.params_dict)
+        return LoadedProblem(loaded.scene, loaded.world, library)
 
-    def _evict(self, key: str) -> None:
-        loaded = self._loaded.pop(key)
+    def digests(self) -> tuple[str, ...]:
+        """The scenes whose worlds are loaded, least recently used first."""
+        return tuple(self._loaded)
+
+    def _evict(self, digest: str) -> None:
+        loaded = self._loaded.pop(digest)
         loaded.release()
 
     def close(self) -> None:
-        """Release every loaded problem."""
+        """Release every loaded world."""
         while self._loaded:
             self._evict(next(iter(self._loaded)))
 

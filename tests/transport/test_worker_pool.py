@@ -10,6 +10,7 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import msgpack
@@ -225,3 +226,40 @@ def _running(pid: int) -> bool:
     except (FileNotFoundError, ProcessLookupError):
         return False
     return state != "Z"
+
+
+def test_a_worker_holding_the_scene_gets_jobs_naming_it_and_one_lacking_it_gets_it_sent(cluster):
+    """Scenes travel once per worker: after a worker answers a job of a scene, the next job of
+    that scene goes to it by digest only; a worker that lacks a scene the pool thought it held
+    answers ``missing-scene``, and the pool sends the job again with its scene, unseen by the
+    caller."""
+    first, second = cluster.worker_ids
+    scene = example_job("x").scene
+
+    def job(job_id, name):
+        return example_job(job_id, scene=replace(scene, metadata=(("name", name),)))
+
+    seen: list[tuple[str, dict]] = []
+    spies = [cluster.session.declare_subscriber(Keys().job(w), lambda sample, w=w: seen.append(
+        (w, msgpack.unpackb(sample.payload.to_bytes(), raw=False)))) for w in (first, second)]
+    try:
+        one, two = job("scene-1", "new-to-first"), job("scene-2", "new-to-first")
+        assert cluster.pool.submit(one, worker_id=first) == first
+        assert cluster.events.done("scene-1")["scene-1"].result.status == "refined"
+        info = next(i for i in cluster.pool.workers() if i.worker_id == first)
+        assert one.scene_digest in info.scenes
+        assert cluster.pool.submit(two, worker_id=first) == first
+        assert cluster.events.done("scene-2")["scene-2"].result.status == "refined"
+        # The pool's view made wrong on purpose: the second worker "holds" a scene it never saw.
+        three = job("scene-3", "new-to-second")
+        cluster.pool._workers[second].info.scenes.append(three.scene_digest)
+        assert cluster.pool.submit(three, worker_id=second) == second
+        done = cluster.events.done("scene-3")
+        assert done["scene-3"].result.status == "refined" and not done["scene-3"].stale
+        assert three.scene_digest in done["scene-3"].result.scenes
+    finally:
+        for spy in spies:
+            spy.undeclare()
+    carried = [(w, m["job_id"], m["scene"] is not None) for w, m in seen]
+    assert carried == [(first, "scene-1", True), (first, "scene-2", False),
+                       (second, "scene-3", False), (second, "scene-3", True)]

@@ -42,7 +42,7 @@ from common.scene import Scene, panda_robot
 from workers.concretize import Failure
 from workers.refine_path import JobError, refine_path
 from workers.refiner import ActionRefiner, RefinerContractError, concretization, step_seed
-from workers.world_cache import UnknownDomainError, WorldCache, resolve_builtin
+from workers.world_cache import MissingScene, UnknownDomainError, WorldCache, resolve_builtin
 
 SCENE = Scene((), panda_robot())
 HOME = panda_robot().home
@@ -197,25 +197,59 @@ def test_a_step_follows_one_of_its_own_outcomes():
         RefinementJob.from_plain(data)
 
 
-def test_world_cache_builds_once_per_problem_and_rebuilds_on_a_new_scene():
-    built, released = [], []
+def _scene(name):
+    return Scene((), panda_robot(), (("name", name),))
+
+
+def test_world_cache_builds_a_world_once_per_scene_and_refiners_once_per_params():
+    built, factories = [], []
 
     def build(scene):
         built.append(scene)
-        return object(), lambda: released.append(scene)
+        return object(), lambda: None
 
-    library = {"pick": _refiner("pick", [1])}
-    cache = WorldCache(resolve=lambda d: (lambda w, p: library), build=build)
+    def resolve(domain):
+        def factory(world, params):
+            factories.append((domain, params))
+            return {"pick": _refiner("pick", [1])}
+        return factory
+
+    cache = WorldCache(resolve=resolve, build=build)
     job = _job([_step("pick")])
     for _ in range(3):
         assert refine_path(job, cache).refined
-    assert cache.builds == 1 and len(built) == 1
-    other = RefinementJob("job-2", "problem-1", "lambda", pick_place_scene().scene, _state(),
-                          job.steps)
-    cache.get(other)
-    assert cache.builds == 2 and released == [SCENE]  # capacity 1: the old world is released
+    other_problem = RefinementJob("job-2", "problem-2", "lambda", SCENE, _state(), job.steps,
+                                  params={"slots": [1, 2]})
+    assert refine_path(other_problem, cache).scenes == (SCENE.digest(),)
+    assert cache.builds == 1 and built == [SCENE]
+    assert factories == [("lambda", {}), ("lambda", {"slots": [1, 2]})]
+
+
+def test_world_cache_evicts_the_least_recently_used_scene():
+    released = []
+    cache = WorldCache(resolve=lambda d: (lambda w, p: {}),
+                       build=lambda scene: (object(), lambda: released.append(scene)),
+                       capacity=2)
+    a, b, c = _scene("a"), _scene("b"), _scene("c")
+    for scene in (a, b, a, c):
+        cache.get(RefinementJob("j", "p", "lambda", scene, _state(), ()))
+    assert released == [b] and cache.digests() == (a.digest(), c.digest())
     cache.close()
-    assert len(released) == 2 and len(cache) == 0
+    assert released == [b, a, c] and len(cache) == 0
+
+
+def test_a_job_naming_a_scene_the_cache_lacks_must_carry_it():
+    cache = _cache({"pick": _refiner("pick", [1])})
+    job = _job([_step("pick")])
+    with pytest.raises(MissingScene) as caught:
+        refine_path(job.without_scene(), cache)
+    assert caught.value.digest == SCENE.digest()
+    assert refine_path(job, cache).refined
+    assert refine_path(job.without_scene(), cache).refined  # now it is loaded
+    data = job.to_plain()
+    data["scene_digest"] = "0" * 24
+    with pytest.raises(WireFormatError, match="digest"):
+        RefinementJob.from_plain(data)
 
 
 def test_builtin_resolver_knows_pick_place_only():
@@ -243,6 +277,9 @@ def test_job_round_trips_through_msgpack():
     back = RefinementJob.from_msgpack(job.to_msgpack())
     assert back == job and back.version == PROTOCOL_VERSION
     assert PickPlaceParams.from_plain(back.params_dict) == problem.params
+    named = RefinementJob.from_msgpack(job.without_scene().to_msgpack())
+    assert named.scene is None and named.scene_digest == problem.scene.digest()
+    assert len(job.without_scene().to_msgpack()) < len(job.to_msgpack()) / 2
 
 
 def test_result_round_trips_through_msgpack():

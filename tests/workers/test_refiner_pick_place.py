@@ -82,11 +82,11 @@ def test_example_path_is_refined_with_every_outcome(cache):
 
 def test_pick_and_place_succeeds_on_nine_of_ten_seeds(cache):
     example = example_problem("can2", delicate=False)
-    builds = cache.builds
+    builds, loaded = cache.builds, example.problem.scene.digest() in cache.digests()
     results = [refine_path(_job(example, seed, key="can2"), cache) for seed in range(10)]
     assert sum(r.refined for r in results) >= 9
     assert all(len(r.concretizations[0].outcomes) == 1 for r in results if r.refined)
-    assert cache.builds == builds + 1  # one world for the ten jobs of the problem
+    assert cache.builds == builds + (not loaded)  # one world for the ten jobs of the problem
 
 
 def test_job_arriving_as_bytes_is_refined(cache):
