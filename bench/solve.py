@@ -52,7 +52,8 @@ sys.path.insert(0, str(ROOT))
 from common.problem import ProblemInstance
 from common.refinement import Budget, PathStep, RefinementJob
 from coordinator.events import JobDone, JobLost
-from coordinator.hplan import HPlan, SolveOptions
+from coordinator.solve_state import SolveState
+from coordinator.solve_types import SolveOptions
 from coordinator.embedded import run_solve
 from domains.registry import get_domain
 
@@ -112,12 +113,12 @@ class Run:
 
 
 def solve_once(section: str, domain: str, problem: str, overrides: dict, seed: int, workers: int,
-               order: str, time_limit: float, cost: str = "sum") -> tuple[Run, HPlan]:
+               order: str, time_limit: float, cost: str = "sum") -> tuple[Run, SolveState]:
     instance = get_domain(domain).build(problem, overrides, seed)
     started = time.perf_counter()
     summary, solve = run_solve(instance, SolveOptions(seed=seed, time_limit=time_limit,
                                                       order=order, cost=cost), workers=workers)
-    frontier = max((ev.largest_frontier() for ev in solve._evaluators.values()), default=0)
+    frontier = solve.largest_frontier()
     run = Run(section, domain, problem, seed, workers, order, summary["status"],
               summary["time_s"], time.perf_counter() - started, summary["coverage"],
               summary["goal_probability"], summary["refined_actions"],
@@ -212,7 +213,7 @@ def order_table(problem: str, runs: list[Run], args) -> list[str]:
     return lines
 
 
-def path_jobs(solve: HPlan, count: int) -> list[RefinementJob]:
+def path_jobs(solve: SolveState, count: int) -> list[RefinementJob]:
     """``count`` jobs from the root, cycling through the goal-ending RTL paths of a solved
     policy, each with its own seed."""
     paths = []

@@ -2,13 +2,15 @@
 
 ``stamp solve`` is the embedded default of the design: it opens the coordinator's zenoh session
 on a free loopback endpoint, starts ``--workers`` local worker processes that join it (the same
-``stamp worker`` code that joins from other machines), and runs :class:`~coordinator.hplan.HPlan`
-while a progress line on stderr shows coverage, paths and workers. ``--listen`` opens the session
+``stamp worker`` code that joins from other machines), and runs the scheduler
+(``coordinator.scheduler``) on the one problem while a progress line on stderr shows coverage,
+paths and workers. ``--listen`` opens the session
 on endpoints other machines can reach (``stamp worker --connect`` joins there); ``--connect``
 joins an existing zenoh network as well (a router that workers connect to).
 
-Exit codes: 0 ``solved`` or ``partial`` (the target coverage was reached first); 1 ``infeasible``;
-2 bad input (unknown domain, problem or parameter); 3 ``timeout``.
+Exit codes (``cli.exit_codes``): 0 ``solved`` or ``partial`` (the target coverage was reached
+first); 1 ``infeasible``; 2 bad input (unknown domain, problem or parameter); 3 ``timeout``;
+4 ``failed`` (an error of the domain or the solver).
 """
 
 from __future__ import annotations
@@ -21,10 +23,8 @@ import sys
 from pathlib import Path
 
 from cli.arguments import non_negative_int, positive_float
+from cli.exit_codes import EXIT_BAD_INPUT, EXIT_OF_STATUS, EXIT_OK
 
-EXIT_OK, EXIT_INFEASIBLE, EXIT_BAD_INPUT, EXIT_TIMEOUT = 0, 1, 2, 3
-EXIT_OF_STATUS = {"solved": EXIT_OK, "partial": EXIT_OK, "infeasible": EXIT_INFEASIBLE,
-                  "timeout": EXIT_TIMEOUT}
 
 log = logging.getLogger(__name__)
 
@@ -98,17 +98,18 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     except DomainError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    from coordinator.hplan import SolveOptions
+    from coordinator.embedded import run_solve
+    from coordinator.solve_types import SolveOptions
 
     options = SolveOptions(seed=args.seed, time_limit=args.time_limit,
                            target_coverage=args.target_coverage, order=args.order,
                            cost=args.cost, abstraction=args.abstraction)
-    from coordinator.embedded import run_solve
-
     summary, solve = run_solve(instance, options, workers=args.workers,
                                connect=args.connect or (), listen=args.listen or (),
                                progress=ProgressLine(quiet=args.quiet))
-    if args.out:
+    if summary["error"]:
+        print(f"error: {summary['error']}", file=sys.stderr)
+    if args.out and solve.dag is not None:
         from common.policy_file import write_policy
         from coordinator.policy_export import policy_file
 

@@ -119,16 +119,22 @@ class AbstractModel:
         result = solver.solve(state, max_time=max_time)
         return Plan(state, steps_left, result.policy, result.goal_probability, steps_left)
 
-    def solve_growing(self, state: int) -> Plan:
+    def solve_growing(self, state: int, max_time: float = math.inf) -> Plan:
         """:meth:`solve` from the initial horizon, doubling it while the goal is unreachable
-        (at most :data:`HORIZON_GROWTH` times), then unbounded."""
+        (at most :data:`HORIZON_GROWTH` times), then unbounded; all within ``max_time``
+        seconds."""
+        started = time.perf_counter()
+
+        def left() -> float:
+            return max(max_time - (time.perf_counter() - started), 1e-3)
+
         horizon = self.horizon
-        plan = self.solve(state, horizon)
+        plan = self.solve(state, horizon, left())
         grown = 0
         while plan.goal_probability <= 0.0 and horizon is not None:
             grown += 1
             horizon = None if grown > HORIZON_GROWTH else horizon * 2
-            plan = self.solve(state, horizon)
+            plan = self.solve(state, horizon, left())
         self.horizon = horizon
         return plan
 

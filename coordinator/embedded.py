@@ -14,6 +14,8 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from common.problem import ProblemInstance
+from coordinator.solve_state import SolveState
+from coordinator.solve_types import SolveOptions
 
 
 class Progress(Protocol):
@@ -32,19 +34,20 @@ def local_endpoint(listen: str) -> str:
     return f"{proto}/{host}:{port}"
 
 
-def run_solve(instance: ProblemInstance, options: Any, *, workers: int,
+def run_solve(instance: ProblemInstance, options: SolveOptions, *, workers: int,
               connect: Sequence[str] = (), listen: Sequence[str] = (),
               progress: Progress | None = None, log_dir: Path | None = None,
-              on_snapshot: Callable[[Any, Any], None] | None = None):
+              on_snapshot: Callable[[Any, Any], None] | None = None,
+              ) -> tuple[dict[str, Any], SolveState]:
     """Solve ``instance`` with ``workers`` local worker processes over zenoh on loopback (and
-    whatever joins through ``connect``); returns the summary and the finished
-    :class:`~coordinator.hplan.HPlan`. ``on_snapshot(snapshot, local_workers)`` sees every
+    whatever joins through ``connect``), through the scheduler with this one problem; returns
+    the summary and the finished solve. ``on_snapshot(snapshot, local_workers)`` sees every
     snapshot (and the local workers, for fault injection)."""
     import zenoh
 
     from common.transport import free_tcp_endpoint, session_config
-    from coordinator.hplan import HPlan
     from coordinator.local_workers import LocalWorkers
+    from coordinator.scheduler import Scheduler
     from coordinator.worker_pool import WorkerPool
 
     endpoints = list(listen) or [free_tcp_endpoint()]
@@ -57,13 +60,14 @@ def run_solve(instance: ProblemInstance, options: Any, *, workers: int,
         local = None
         if workers:
             local = stack.enter_context(LocalWorkers(endpoint, workers, log_dir=log_dir))
-        solve = HPlan(instance, pool, options)
+        scheduler = Scheduler(pool)
+        problem = scheduler.submit(instance, options)
         snap = None
-        for snap in solve.run():
+        for snap in scheduler.follow(problem.id):
             if progress is not None:
                 progress.update(snap)
             if on_snapshot is not None:
                 on_snapshot(snap, local)
         if progress is not None and snap is not None:
             progress.update(snap, final=True)
-        return solve.summary(), solve
+        return problem.state.summary(len(pool.workers())), problem.state

@@ -11,14 +11,17 @@ coverage as its ``covered_probability``.
 from __future__ import annotations
 
 from common.policy_file import PolicyEdge, PolicyFile, PolicyNode, PolicyOutcome
-from coordinator.hplan import HPlan
+from coordinator.solve_state import SolveState
 
 LEAF_OF_KIND = {"goal": "goal", "dead_end": "dead_end", "cutoff": "cutoff",
                 "frontier": "open", "replanning": "open"}
 
 
-def policy_file(solve: HPlan) -> PolicyFile:
-    """The policy file of ``solve`` as it stands (see the module docstring)."""
+def policy_file(solve: SolveState) -> PolicyFile:
+    """The policy file of ``solve`` as it stands (see the module docstring); ``ValueError``
+    before the root plan (there is no policy yet)."""
+    if solve.dag is None or solve.model is None:
+        raise ValueError(f"no policy yet (the solve is {solve.status})")
     task = solve.model.task
     nodes = []
     for n in solve.dag.nodes:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from coordinator.hplan import SolveOptions
+from coordinator.solve_types import SolveOptions
 from coordinator.embedded import run_solve
 from domains.registry import get_domain
 

@@ -10,9 +10,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from common.policy_file import policy_from_plain, policy_to_plain
-from coordinator.hplan import HPlan, SolveOptions
 from coordinator.policy_export import policy_file
-from tests.coordinator.toy import FakeDispatcher, instance
+from tests.coordinator.toy import FakeDispatcher, instance, run, submit
 
 ROUTES = instance(
     "routes", "g m - loc r1 r2 r3 - traj",
@@ -31,12 +30,6 @@ COINS = instance(
     "coins", "c1 c2 c3 c4 - coin", [],
     "(and (flipped c1) (flipped c2) (flipped c3) (flipped c4))", [])
 """Four fair coins: 16 RTL paths, many frontier nodes at once."""
-
-
-def run(problem, dispatcher, **options):
-    solve = HPlan(problem, dispatcher, SolveOptions(**{"time_limit": 20.0, **options}))
-    snaps = list(solve.run())
-    return solve, snaps
 
 
 def tree_paths(solve):
@@ -132,16 +125,21 @@ def _guarded_refine(solve):
         assert node.lease in (None, job_id), f"node {node.id} leased to {node.lease}, {job_id} refines it"
         return refine(node, conc, outcomes, job_id, classify)
 
+    guarded.guarded = True
     solve.dag.refine = guarded
 
 
-def _run_checked(solve):
+def _run_checked(scheduler, problem):
     """Run, checking at every snapshot that leases are exclusive and that the coverage the DAG
     computes (not the snapshot's, which is clamped) never decreases."""
-    _guarded_refine(solve)
+    solve = problem.state
     snaps, raw = [], []
-    for snap in solve.run():
-        leased = [lease.node.id for lease in solve._leases.values()]
+    for snap in scheduler.follow(problem.id):
+        if solve.dag is None:
+            continue
+        if not hasattr(solve.dag.refine, "guarded"):
+            _guarded_refine(solve)
+        leased = [lease.node.id for lease in solve.leases.values()]
         assert len(leased) == len(set(leased)), "two jobs refine from one node"
         assert all(solve.dag.nodes[i].kind == "frontier" for i in leased)
         raw.append(solve.totals().coverage)
@@ -158,8 +156,9 @@ def test_leases_are_exclusive_and_coverage_monotone_under_concurrency(seed, work
                                                                       lose, order):
     dispatcher = FakeDispatcher(workers_count=workers, seed=seed, lose_probability=lose,
                                 max_steps=max_steps)
-    solve = HPlan(COINS, dispatcher, SolveOptions(seed=seed, order=order, time_limit=20.0))
-    snaps = _run_checked(solve)
+    scheduler, problem = submit(COINS, dispatcher, seed=seed, order=order)
+    snaps = _run_checked(scheduler, problem)
+    solve = problem.state
     assert solve.status == "solved"
     assert_monotone(snaps)
     paths = tree_paths(solve)
@@ -173,8 +172,11 @@ def test_leases_are_exclusive_and_coverage_monotone_under_concurrency(seed, work
 
 def test_coverage_is_what_the_tree_enumeration_says_at_every_step():
     dispatcher = FakeDispatcher(workers_count=3, seed=1, max_steps=1)
-    solve = HPlan(COINS, dispatcher, SolveOptions(time_limit=20.0))
-    for snap in solve.run():
+    scheduler, problem = submit(COINS, dispatcher)
+    solve = problem.state
+    for snap in scheduler.follow(problem.id):
+        if solve.dag is None:
+            continue
         expected = math.fsum(p for p, kind in tree_paths(solve) if kind == "goal")
         assert snap.coverage == pytest.approx(expected, abs=1e-12)
         assert snap.goal_probability == pytest.approx(1.0)
@@ -194,25 +196,25 @@ def test_target_coverage_stops_early_as_partial():
 
 
 def test_the_loop_keeps_merging_and_publishing_while_the_solver_replans():
-    import threading
     import time
 
     from coordinator.abstract_model import AbstractModel
 
     class SlowReplans(AbstractModel):
-        def solve(self, state, steps_left):
-            if threading.current_thread().name == "stamp-planner":
+        def solve(self, state, steps_left, max_time=math.inf):
+            if state != self.init:
                 time.sleep(1.0)
-            return super().solve(state, steps_left)
+            return super().solve(state, steps_left, max_time)
 
     # tails (refined first) finds its way blocked; the replan takes a second, during which the
     # heads branch is refined and published.
     blocked = lambda a, n: ("(blocked rt)",) if a.args[-1:] == ("rt",) else None
-    solve = HPlan(TOSS, FakeDispatcher(fail=blocked, workers_count=2),
-                  SolveOptions(time_limit=20.0), model=SlowReplans(TOSS))
+    scheduler, problem = submit(TOSS, FakeDispatcher(fail=blocked, workers_count=2),
+                                model=SlowReplans(TOSS))
+    solve = problem.state
     during_replan = []
-    for snap in solve.run():
-        if solve.planner.pending:
+    for snap in scheduler.follow(problem.id):
+        if solve.stats.replans and solve.planner.pending:
             during_replan.append(snap.coverage)
             # Until the new plan comes, the node keeps the value it had before the facts.
             assert snap.goal_probability == pytest.approx(1.0)
@@ -229,8 +231,9 @@ def test_merged_nodes_are_never_refined_by_two_jobs(seed, workers, fails, order)
     # arriving at the shared node while another job may hold it.
     flaky = lambda a, n: () if a.args[:2] == ("m", "x") and n <= fails else None
     dispatcher = FakeDispatcher(fail=flaky, workers_count=workers, seed=seed)
-    solve = HPlan(GATHER, dispatcher, SolveOptions(seed=seed, order=order, time_limit=20.0))
-    _run_checked(solve)
+    scheduler, problem = submit(GATHER, dispatcher, seed=seed, order=order)
+    _run_checked(scheduler, problem)
+    solve = problem.state
     assert solve.status == "solved"
     assert solve.dag.merges >= 1
     assert solve.totals().coverage == pytest.approx(1.0)
@@ -269,4 +272,4 @@ def test_an_unusable_worker_answer_costs_one_try_not_the_solve(corrupt):
     solve, snaps = run(TOSS, dispatcher)
     assert dispatcher.corrupt is None  # the bad answer was sent
     assert solve.status == "solved" and snaps[-1].coverage == pytest.approx(1.0)
-    assert not solve._leases
+    assert not solve.leases

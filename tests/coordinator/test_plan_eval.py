@@ -12,9 +12,9 @@ from hypothesis import strategies as st
 
 from common.path_cost import PRODUCT, SUM, cost_model
 from coordinator.abstract_model import AbstractModel
-from coordinator.hplan import HPlan, SolveOptions
+from coordinator.solve_types import SolveOptions
 from coordinator.plan_eval import MAX_FRONTIER, PlanEvaluator, prune
-from tests.coordinator.toy import FakeDispatcher
+from tests.coordinator.toy import FakeDispatcher, run
 from tests.coordinator.trees import (
     Tree,
     best_ratio,
@@ -73,8 +73,7 @@ SPLIT = Tree(1, ((9, CHAIN), (1, Tree(10, ((1, "goal"),)))))
 def test_the_loop_hands_out_the_path_its_cost_model_ranks_first(cost, first):
     instance = tree_instance(SPLIT)
     dispatcher = FakeDispatcher()
-    solve = HPlan(instance, dispatcher, SolveOptions(cost=cost, time_limit=20.0))
-    snaps = list(solve.run())
+    solve, snaps = run(instance, dispatcher, cost=cost)
     assert dispatcher.submitted[0].steps[0].outcome == first
     assert len(dispatcher.submitted[0].steps) == (5 if first == "o0" else 2)
     assert solve.status == "solved" and snaps[-1].coverage == pytest.approx(1.0)

@@ -28,6 +28,9 @@ from common.refinement import (
     Segment,
 )
 from coordinator.events import JobDone, JobLost
+from coordinator.scheduler import Problem, Scheduler
+from coordinator.solve_state import SolveState
+from coordinator.solve_types import CoverageSnapshot, SolveOptions
 
 DOMAIN = """
 (define (domain toy)
@@ -146,6 +149,10 @@ class FakeDispatcher:
     """Applied to each answer until it returns something: the first answer it changes is sent
     in its place (and, for a changed attempt, the job is then lost, as the pool does when the
     real answer never comes)."""
+    hold: bool | Callable[[RefinementJob], bool] = False
+    """No job is answered while this is true (or true of the job): they stay in flight."""
+    inject: list = field(default_factory=list)
+    """Events the next ``events`` call returns first (answers nobody asked for)."""
     in_flight: dict[str, tuple[str, RefinementJob]] = field(default_factory=dict)
     submitted: list[RefinementJob] = field(default_factory=list)
     tries: dict[str, int] = field(default_factory=dict)
@@ -174,9 +181,11 @@ class FakeDispatcher:
         return idle[0]
 
     def events(self, timeout: float) -> list:
-        if not self.in_flight:
-            return []
-        ids = list(self.in_flight)
+        injected, self.inject = self.inject, []
+        held = self.hold if callable(self.hold) else (lambda job: bool(self.hold))
+        ids = [job_id for job_id, (_, job) in self.in_flight.items() if not held(job)]
+        if not ids:
+            return injected
         chosen = self.rng.sample(ids, self.rng.randint(1, len(ids)))
         out = []
         for job_id in chosen:
@@ -193,4 +202,32 @@ class FakeDispatcher:
             out.append(JobDone(worker, changed))
             if changed.attempt != job.attempt:
                 out.append(JobLost(worker, job, "no answer within the budget"))
-        return out
+        return injected + out
+
+
+def submit(problem: ProblemInstance, dispatcher, model=None,
+           **options) -> tuple[Scheduler, Problem]:
+    """A scheduler on ``dispatcher`` with ``problem`` submitted (time limit 20 s unless given)."""
+    scheduler = Scheduler(dispatcher)
+    submitted = scheduler.submit(problem, SolveOptions(**{"time_limit": 20.0, **options}),
+                                 model=model)
+    return scheduler, submitted
+
+
+def run(problem: ProblemInstance, dispatcher, model=None,
+        **options) -> tuple[SolveState, list[CoverageSnapshot]]:
+    """Solve ``problem`` to the end on ``dispatcher``: the solve and its snapshots."""
+    scheduler, submitted = submit(problem, dispatcher, model, **options)
+    snaps = list(scheduler.follow(submitted.id))
+    return submitted.state, snaps
+
+
+def run_all(scheduler: Scheduler, turns: int = 100_000) -> list[tuple[Problem, CoverageSnapshot]]:
+    """Run turns until every problem of ``scheduler`` has ended; the snapshots published."""
+    published = []
+    for _ in range(turns):
+        published += scheduler.advance()
+        if all(p.state.finished for p in scheduler.problems()):
+            return published
+        scheduler.wait()
+    raise AssertionError(f"not ended after {turns} turns")

@@ -653,7 +653,7 @@ def test_every_can_is_refined_into_the_bin_or_the_side_area(cache, problem, foll
 @pytest.mark.slow
 def test_clear_delicate_4_is_solved_and_validated_end_to_end(tmp_path):
     from common.policy_file import read_policy, write_policy
-    from coordinator.hplan import SolveOptions
+    from coordinator.solve_types import SolveOptions
     from coordinator.policy_export import policy_file
     from coordinator.embedded import run_solve
     from workers.validate import validate_policy

@@ -120,8 +120,9 @@ def test_a_job_without_an_answer_in_time_is_lost_and_its_late_answer_is_stale(cl
     pool = cluster.pool
     grace, pool.grace = pool.grace, 0.0
     try:
-        # A new problem key makes the worker build a world (~0.3 s), far beyond 1 ms.
-        job = example_job("overrun", problem_key="overrun", budget=Budget(max_time=0.001))
+        # A scene the worker has not seen makes it build a world (~0.05 s), far beyond 1 ms.
+        scene = replace(example_job("x").scene, metadata=(("name", "overrun"),))
+        job = example_job("overrun", scene=scene, budget=Budget(max_time=0.001))
         assert pool.submit(job, worker_id=worker_id) == worker_id
         lost = cluster.events.wait_for(lambda e: isinstance(e, JobLost) and e.job == job)
         assert lost.worker_id == worker_id and "no answer within" in lost.reason
@@ -141,7 +142,8 @@ def test_killing_a_busy_worker_loses_its_job_and_the_worker(cluster, tmp_path):
         joined = events.wait_for(lambda e: isinstance(e, WorkerJoined), 20.0)
         worker_id = joined.worker_id
         assert extra.index_of(worker_id) == 0
-        job = example_job("doomed", problem_key="doomed")
+        job = example_job("doomed", scene=replace(example_job("x").scene,
+                                                  metadata=(("name", "doomed"),)))
         assert pool.submit(job, worker_id=worker_id) == worker_id
         killed = time.monotonic()
         extra.kill(0)

@@ -31,7 +31,7 @@ def test_workers_never_import_the_web_stack():
 
 
 def test_coordinator_and_abstract_domain_sides_never_import_pybullet_or_ompl():
-    modules = ("cli.main", "coordinator.hplan", "coordinator.worker_pool",
+    modules = ("cli.main", "coordinator.scheduler", "coordinator.worker_pool",
                "coordinator.local_workers", "cli.solve_command", "common.transport",
                "domains.registry", "domains.cluttered_table", "domains.find_the_can")
     for module in modules:

@@ -1,0 +1,194 @@
+"""The scheduler: many problems on one pool, with scripted refiners (``tests.coordinator.toy``).
+
+Fair shares are derived by hand; the rest checks what a user of a shared service relies on:
+both problems solve, a serial problem leaves the other workers to the others, cancelling stops
+a problem's jobs and drops its late answers, time limits hold per problem, and one problem's
+error or slow root solve never holds up another.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from types import SimpleNamespace
+
+import pytest
+
+from common.refinement import ActionRef
+from coordinator.abstract_model import AbstractModel
+from coordinator.scheduler import Scheduler, fair_share
+from coordinator.solve_types import SolveOptions
+from tests.coordinator.test_hplan import COINS, GATHER, ROUTES, TOSS
+from tests.coordinator.toy import FakeDispatcher, instance, outcomes, run_all
+
+CHAIN = instance(
+    "chain", "a b c d g - loc r1 r2 r3 r4 r5 - traj",
+    ["(at s)", "(link s a r1)", "(link a b r2)", "(link b c r3)", "(link c d r4)",
+     "(link d g r5)"], "(at g)", ["(at s)"])
+"""Five moves in a row: one RTL path, so never more than one job at a time."""
+
+
+def _problem(pid, in_flight=0, priority=1.0, seq=0):
+    return SimpleNamespace(id=pid, seq=seq, priority=priority,
+                           state=SimpleNamespace(leases=dict.fromkeys(range(in_flight))))
+
+
+def test_fair_share_splits_idle_workers_by_priority_among_those_that_can_use_them():
+    a, b = _problem("a", seq=0), _problem("b", seq=1)
+    assert fair_share([a, b], {"a": 9, "b": 9}, 4) == {"a": 2, "b": 2}
+    # Priority 3 against 1, by hand: a (a tie, a is older), b (0 < 1/3), a (1/3 < 1), a (2/3 < 1).
+    heavy = _problem("a", priority=3.0, seq=0)
+    assert fair_share([heavy, b], {"a": 9, "b": 9}, 4) == {"a": 3, "b": 1}
+    # Jobs already in flight count: a holds 2, so b gets the next two, then they alternate.
+    busy = _problem("a", in_flight=2, seq=0)
+    assert fair_share([busy, b], {"a": 9, "b": 9}, 3) == {"a": 1, "b": 2}
+    # A problem that can use one job (its first path) leaves the rest to the other.
+    assert fair_share([a, b], {"a": 1, "b": 9}, 4) == {"a": 1, "b": 3}
+    assert fair_share([a, b], {"a": 1, "b": 1}, 4) == {"a": 1, "b": 1}
+    assert fair_share([a, b], {"a": 0, "b": 0}, 4) == {}
+
+
+def test_two_problems_on_one_pool_both_solve_with_full_coverage():
+    dispatcher = FakeDispatcher(workers_count=3, seed=2)
+    scheduler = Scheduler(dispatcher)
+    coins = scheduler.submit(COINS, SolveOptions(time_limit=20.0))
+    gather = scheduler.submit(GATHER, SolveOptions(time_limit=20.0))
+    published = run_all(scheduler)
+    for problem in (coins, gather):
+        assert problem.state.status == "solved"
+        assert problem.last.coverage == pytest.approx(1.0)
+        mine = [s.coverage for p, s in published if p is problem]
+        assert mine == sorted(mine) and mine[-1] == pytest.approx(1.0)
+    assert coins.state.dag.refined_edges() == 15 and gather.state.stats.refined_actions == 6
+    owners = {j.job_id.split("/")[1] for j in dispatcher.submitted}
+    assert owners == {coins.id, gather.id}
+
+
+def test_a_problem_in_its_first_path_phase_leaves_the_other_workers_to_the_other():
+    in_flight = []
+    dispatcher = FakeDispatcher(workers_count=4, seed=1, max_steps=1)
+    scheduler = Scheduler(dispatcher)
+    chain = scheduler.submit(CHAIN, SolveOptions(time_limit=20.0))
+    coins = scheduler.submit(COINS, SolveOptions(time_limit=20.0))
+    # The chain's first job waits until coins refines too, so the two overlap.
+    dispatcher.hold = lambda job: chain.id in job.job_id and not coins.state.refining
+    dispatcher.on_submit = lambda job: in_flight.append(
+        (chain.state.finished, len(chain.state.leases), len(coins.state.leases)))
+    run_all(scheduler)
+    assert chain.state.status == coins.state.status == "solved"
+    while_both = [(c, k) for done, c, k in in_flight if not done]
+    assert max(c for c, _ in while_both) == 1  # the chain never had two jobs at once
+    assert max(k for _, k in while_both) == 3  # so coins had the other three workers
+
+
+def test_cancelling_stops_a_problems_jobs_and_drops_its_late_answers():
+    dispatcher = FakeDispatcher(workers_count=2, seed=3)
+    scheduler = Scheduler(dispatcher)
+    coins = scheduler.submit(COINS, SolveOptions(time_limit=20.0))
+    toss = scheduler.submit(TOSS, SolveOptions(time_limit=20.0))
+    dispatcher.hold = lambda job: coins.id in job.job_id  # coins' answers wait
+    for _ in range(2000):  # until coins has a job out
+        scheduler.advance()
+        if coins.state.leases:
+            break
+        scheduler.wait(0.005)
+    assert coins.state.leases
+    assert scheduler.cancel(coins.id) and not scheduler.cancel(coins.id)
+    sent = len([j for j in dispatcher.submitted if coins.id in j.job_id])
+    dispatcher.hold = False  # now its late answer comes
+    run_all(scheduler)
+    assert coins.state.status == "cancelled" and coins.last.status == "cancelled"
+    assert coins.state.stats.refined_actions == 0 and not coins.state.leases
+    assert scheduler.dropped >= 1  # its late answer reached nobody
+    assert len([j for j in dispatcher.submitted if coins.id in j.job_id]) == sent
+    assert toss.state.status == "solved" and toss.last.coverage == pytest.approx(1.0)
+
+
+def test_each_problem_keeps_its_own_time_limit():
+    dispatcher = FakeDispatcher(workers_count=2, seed=4)
+    stuck = lambda a, n: () if a.args[-1:] == ("r1",) else None  # r1 never refines
+    dispatcher.fail = stuck
+    scheduler = Scheduler(dispatcher)
+    slow = scheduler.submit(ROUTES, SolveOptions(time_limit=0.3, explore=0.0))
+    quick = scheduler.submit(TOSS, SolveOptions(time_limit=20.0))
+    started = time.perf_counter()
+    run_all(scheduler)
+    assert slow.state.status == "timeout" and slow.last.coverage == 0.0
+    assert 0.3 <= slow.state.elapsed() < 2.0 and time.perf_counter() - started < 5.0
+    assert quick.state.status == "solved"
+
+
+def test_an_error_inside_one_problem_fails_it_alone():
+    def broken(action: ActionRef):
+        if action.schema == "toss":
+            raise RuntimeError("the domain has a bug")
+        return outcomes(action)
+
+    bad = instance("bad", "g - loc rh rt - traj",
+                   ["(at s)", "(link h g rh)", "(link t g rt)"], "(at g)", ["(at s)"])
+    from dataclasses import replace
+
+    bad = replace(bad, outcomes=broken)
+    scheduler = Scheduler(FakeDispatcher(workers_count=2))
+    failing = scheduler.submit(bad, SolveOptions(time_limit=20.0))
+    fine = scheduler.submit(GATHER, SolveOptions(time_limit=20.0))
+    run_all(scheduler)
+    assert failing.state.status == "failed" and "the domain has a bug" in failing.state.error
+    assert failing.last.status == "failed"
+    assert fine.state.status == "solved"
+
+
+def test_a_slow_root_solve_holds_up_no_other_problem():
+    class SlowRoot(AbstractModel):
+        def solve(self, state, steps_left, max_time=math.inf):
+            time.sleep(1.0)
+            return super().solve(state, steps_left, max_time)
+
+    scheduler = Scheduler(FakeDispatcher(workers_count=2))
+    slow = scheduler.submit(COINS, SolveOptions(time_limit=20.0), model=SlowRoot(COINS))
+    quick = scheduler.submit(TOSS, SolveOptions(time_limit=20.0))
+    while not quick.state.finished:
+        scheduler.advance()
+        scheduler.wait(0.01)
+    assert quick.state.status == "solved" and slow.state.dag is None  # still in its root solve
+    run_all(scheduler)
+    assert slow.state.status == "solved"
+
+
+def test_max_active_queues_the_others_highest_priority_first():
+    scheduler = Scheduler(FakeDispatcher(workers_count=2), max_active=1)
+    first = scheduler.submit(TOSS, SolveOptions(time_limit=20.0))
+    scheduler.advance()  # it starts: the one active problem
+    low = scheduler.submit(GATHER, SolveOptions(time_limit=20.0, priority=1.0))
+    high = scheduler.submit(ROUTES, SolveOptions(time_limit=20.0, priority=5.0))
+    published = run_all(scheduler)
+    starts = [p.id for p in sorted((first, low, high), key=lambda p: p.started_at)]
+    assert starts == [first.id, high.id, low.id]
+    ended_before = {p.id for p, s in published if s.status == "solved"}
+    assert ended_before == {first.id, low.id, high.id}
+    # While the first ran, the others were not started (no snapshot of theirs said running).
+    order = [(p.id, s.status) for p, s in published if s.status in ("running", "solved")]
+    assert order.index((first.id, "solved")) < order.index((high.id, "running"))
+
+
+def test_answers_for_jobs_the_scheduler_did_not_send_are_dropped_not_merged():
+    from coordinator.events import JobDone
+    from tests.coordinator.toy import fake_refine
+
+    dispatcher = FakeDispatcher(workers_count=1)
+    scheduler = Scheduler(dispatcher)
+    problem = scheduler.submit(TOSS, SolveOptions(time_limit=20.0))
+    run_all(scheduler)
+    first = dispatcher.submitted[0]
+    assert first.job_id.startswith(f"{scheduler.token}/{problem.id}/")
+    before = (scheduler.dropped, problem.state.stats.refined_actions)
+    # The same answer again, as another scheduler's job (another token) and as a late one.
+    from dataclasses import replace
+
+    foreign = replace(first, job_id=first.job_id.replace(scheduler.token, "other", 1))
+    for job in (foreign, first):
+        dispatcher.inject.append(JobDone("w0", fake_refine(job, lambda a, n: None, {})))
+    scheduler.wait()
+    scheduler.advance()
+    assert scheduler.dropped == before[0] + 2
+    assert problem.state.stats.refined_actions == before[1]
