@@ -15,8 +15,10 @@ import time
 from collections.abc import Sequence
 
 from cli.arguments import non_negative_int
+from cli.client_commands import add_client_commands
 from cli.network_commands import add_network_commands
 from cli.policy_commands import add_policy_commands
+from cli.serve_command import add_serve_command
 from cli.solve_command import add_solve_commands
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_TIMEOUT = 0, 2, 3
@@ -90,6 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
     ssp.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     ssp.set_defaults(run=_cmd_ssp)
     add_solve_commands(sub)
+    add_serve_command(sub)
+    add_client_commands(sub)
     add_network_commands(sub)
     add_policy_commands(sub)
     return parser

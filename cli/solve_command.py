@@ -22,21 +22,11 @@ import os
 import sys
 from pathlib import Path
 
-from cli.arguments import non_negative_int, positive_float
+from cli.arguments import fraction, non_negative_int, positive_float
 from cli.exit_codes import EXIT_BAD_INPUT, EXIT_OF_STATUS, EXIT_OK
 
 
 log = logging.getLogger(__name__)
-
-
-def _fraction(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got '{text}'") from None
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {value}")
-    return value
 
 
 class ProgressLine:
@@ -146,7 +136,7 @@ def add_solve_commands(sub: argparse._SubParsersAction) -> None:
                             "tcp/0.0.0.0:7447; default: a free loopback port), repeatable")
     solve.add_argument("--time-limit", type=positive_float, default=300.0, metavar="S",
                        help="stop after S seconds (status timeout, exit code 3); default 300")
-    solve.add_argument("--target-coverage", type=_fraction, default=1.0, metavar="X",
+    solve.add_argument("--target-coverage", type=fraction, default=1.0, metavar="X",
                        help="stop once coverage reaches X (default 1.0)")
     solve.add_argument("--order", choices=("pc", "random"), default="pc",
                        help="refine paths by largest p/c (default) or at random (the baseline)")

@@ -82,11 +82,14 @@ class Problem:
 
 
 class Listener(Protocol):
-    """Who hears about problems (the HTTP service's hub); called in the scheduler's thread."""
+    """Who hears about problems (the HTTP service's hub); called in the scheduler's thread:
+    every snapshot published, every problem's end, and ``tick()`` once a turn."""
 
     def snapshot(self, problem: Problem, snap: CoverageSnapshot) -> None: ...
 
     def finished(self, problem: Problem) -> None: ...
+
+    def tick(self) -> None: ...
 
 
 class Scheduler:
@@ -144,6 +147,9 @@ class Scheduler:
         if problem.state.finished:
             return False
         problem.state.cancel()
+        if problem in self._queued:  # never started: its end is published with the others
+            self._queued.remove(problem)
+            self._active.append(problem)
         return True
 
     def forget(self, problem_id: str) -> None:
@@ -154,6 +160,17 @@ class Scheduler:
         del self._problems[problem_id]
         for job_id in [j for j, p in self._owner.items() if p is problem]:
             del self._owner[job_id]
+
+    def worker_rows(self) -> list[dict[str, Any]]:
+        """Every worker as plain data (``WorkerInfo.to_plain()``), with ``problem``: the id of
+        the problem whose job it holds."""
+        rows = []
+        for info in self.dispatcher.workers():
+            row = info.to_plain() if hasattr(info, "to_plain") else {"worker_id": str(info)}
+            owner = self._owner.get(row.get("job_id") or "")
+            row["problem"] = None if owner is None else owner.id
+            rows.append(row)
+        return rows
 
     def call_soon(self, fn: Callable[[], Any]) -> Future:
         """Run ``fn()`` in the scheduler's thread at the start of the next turn (callable from
@@ -217,7 +234,6 @@ class Scheduler:
                 future.set_exception(exc)
 
     def _start_queued(self) -> None:
-        self._queued = [p for p in self._queued if not p.state.finished]  # cancelled in line
         self._queued.sort(key=lambda p: (-p.priority, p.seq))
         while self._queued and (self.max_active is None or len(self._active) < self.max_active):
             problem = self._queued.pop(0)
@@ -301,6 +317,8 @@ class Scheduler:
             self._routed.pop(problem.id, None)
             if self.listener is not None:
                 self.listener.finished(problem)
+        if self.listener is not None:
+            self.listener.tick()
         return out
 
 

@@ -192,3 +192,18 @@ def test_answers_for_jobs_the_scheduler_did_not_send_are_dropped_not_merged():
     scheduler.advance()
     assert scheduler.dropped == before[0] + 2
     assert problem.state.stats.refined_actions == before[1]
+
+
+def test_a_problem_cancelled_in_line_never_starts_and_says_so():
+    heard = []
+    scheduler = Scheduler(FakeDispatcher(workers_count=1), max_active=1, listener=SimpleNamespace(
+        snapshot=lambda p, s: heard.append((p.id, s.status)),
+        finished=lambda p: heard.append((p.id, "finished")), tick=lambda: None))
+    first = scheduler.submit(TOSS, SolveOptions(time_limit=20.0))
+    scheduler.advance()
+    waiting = scheduler.submit(GATHER, SolveOptions(time_limit=20.0))
+    assert scheduler.cancel(waiting.id)
+    run_all(scheduler)
+    assert waiting.started_at is None and waiting.state.stats.jobs_submitted == 0
+    assert heard.index((waiting.id, "cancelled")) < heard.index((waiting.id, "finished"))
+    assert (first.id, "solved") in heard
