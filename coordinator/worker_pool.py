@@ -144,6 +144,7 @@ class WorkerPool:
         self._inbox: queue.SimpleQueue[tuple] = queue.SimpleQueue()
         self._workers: dict[str, _Worker] = {}
         self._pending: list[PoolEvent] = []
+        self._woken = False
         self._closed = False
         inbox = self._inbox  # the callbacks hold the queue only, never the pool
         self._results = session.declare_subscriber(
@@ -200,7 +201,8 @@ class WorkerPool:
                           congestion_control=zenoh.CongestionControl.BLOCK)
 
     def wake(self) -> None:
-        """Make a waiting :meth:`events` return now (callable from any thread)."""
+        """Make a waiting :meth:`events` return now, or the next call return at once
+        (callable from any thread)."""
         self._inbox.put(("wake",))
 
     def events(self, timeout: float) -> list[PoolEvent]:
@@ -211,7 +213,8 @@ class WorkerPool:
         while True:
             self._drain()
             self._expire()
-            if self._pending:
+            if self._pending or self._woken:
+                self._woken = False
                 return self._take_pending()
             now = time.monotonic()
             if now >= end:
@@ -221,8 +224,6 @@ class WorkerPool:
                 item = self._inbox.get(timeout=max(wake - now, 0.0))
             except queue.Empty:
                 continue
-            if item[0] == "wake":
-                return self._take_pending()
             self._handle(item)
 
     def _take_pending(self) -> list[PoolEvent]:
@@ -271,7 +272,9 @@ class WorkerPool:
 
     def _handle(self, item: tuple) -> None:
         kind = item[0]
-        if kind == "live":
+        if kind == "wake":
+            self._woken = True
+        elif kind == "live":
             self._on_liveliness(item[1], item[2])
         elif kind == "result":
             self._on_result(item[1], item[2])
