@@ -12,8 +12,8 @@ SolveState`. One turn (:meth:`Scheduler.advance`, then :meth:`Scheduler.wait`):
    problem with the fewest jobs in flight per unit of priority among those that can use one
    more (its demand: unleased frontier nodes), so a problem in its serial first-path phase
    leaves the other workers to the others;
-5. warm up the workers still idle: a job of no steps that builds an active problem's world,
-   for each (worker, scene) not seen yet;
+5. warm up the workers still idle: a job of no steps that builds a running problem's world
+   (its root solve may still be under way), for each (worker, scene) not seen yet;
 6. publish a snapshot of every problem that changed (``listener`` and :meth:`advance`'s
    return), finished problems included;
 
@@ -287,10 +287,11 @@ class Scheduler:
             self._warmed.add((worker, job.scene_digest))
 
     def _warm_up(self) -> None:
-        refining = sorted((p for p in self._active if p.state.refining),
-                          key=lambda p: (-p.priority, p.seq))
+        # Also problems still in their root solve: the worlds build meanwhile.
+        running = sorted((p for p in self._active if p.state.status == "running"),
+                         key=lambda p: (-p.priority, p.seq))
         for worker in self.dispatcher.idle_workers():
-            for problem in refining:
+            for problem in running:
                 job = problem.state.warm_up_job(worker)
                 if (worker, job.scene_digest) in self._warmed:
                     continue

@@ -71,7 +71,8 @@ def test_a_problem_in_its_first_path_phase_leaves_the_other_workers_to_the_other
     chain = scheduler.submit(CHAIN, SolveOptions(time_limit=20.0))
     coins = scheduler.submit(COINS, SolveOptions(time_limit=20.0))
     # The chain's first job waits until coins refines too, so the two overlap.
-    dispatcher.hold = lambda job: chain.id in job.job_id and not coins.state.refining
+    dispatcher.hold = lambda job: (chain.id in job.job_id and bool(job.steps)
+                                   and coins.state.dag is None)
     dispatcher.on_submit = lambda job: in_flight.append(
         (chain.state.finished, len(chain.state.leases), len(coins.state.leases)))
     run_all(scheduler)
@@ -86,7 +87,7 @@ def test_cancelling_stops_a_problems_jobs_and_drops_its_late_answers():
     scheduler = Scheduler(dispatcher)
     coins = scheduler.submit(COINS, SolveOptions(time_limit=20.0))
     toss = scheduler.submit(TOSS, SolveOptions(time_limit=20.0))
-    dispatcher.hold = lambda job: coins.id in job.job_id  # coins' answers wait
+    dispatcher.hold = lambda job: coins.id in job.job_id and bool(job.steps)  # coins' wait
     for _ in range(2000):  # until coins has a job out
         scheduler.advance()
         if coins.state.leases:

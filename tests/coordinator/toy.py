@@ -10,6 +10,7 @@ which actions fail and with which facts.
 from __future__ import annotations
 
 import random
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -185,6 +186,8 @@ class FakeDispatcher:
         held = self.hold if callable(self.hold) else (lambda job: bool(self.hold))
         ids = [job_id for job_id, (_, job) in self.in_flight.items() if not held(job)]
         if not ids:
+            if not injected:  # nothing to say: wait a little, as a real pool would
+                time.sleep(min(timeout, 0.001))
             return injected
         chosen = self.rng.sample(ids, self.rng.randint(1, len(ids)))
         out = []
@@ -222,12 +225,15 @@ def run(problem: ProblemInstance, dispatcher, model=None,
     return submitted.state, snaps
 
 
-def run_all(scheduler: Scheduler, turns: int = 100_000) -> list[tuple[Problem, CoverageSnapshot]]:
-    """Run turns until every problem of ``scheduler`` has ended; the snapshots published."""
+def run_all(scheduler: Scheduler, timeout: float = 60.0) -> list[tuple[Problem, CoverageSnapshot]]:
+    """Run turns until every problem of ``scheduler`` has ended; the snapshots published (the
+    test fails after ``timeout`` seconds)."""
     published = []
-    for _ in range(turns):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
         published += scheduler.advance()
         if all(p.state.finished for p in scheduler.problems()):
             return published
         scheduler.wait()
-    raise AssertionError(f"not ended after {turns} turns")
+    raise AssertionError(f"not ended after {timeout} s: "
+                         f"{[(p.id, p.state.status) for p in scheduler.problems()]}")
