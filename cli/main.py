@@ -15,6 +15,7 @@ import time
 from collections.abc import Sequence
 
 from cli.arguments import non_negative_int
+from cli.exit_codes import EXIT_CANCELLED
 from cli.client_commands import add_client_commands
 from cli.network_commands import add_network_commands
 from cli.policy_commands import add_policy_commands
@@ -104,7 +105,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
     logging.basicConfig(level=level, stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    return args.run(args)
+    try:
+        return args.run(args)
+    except KeyboardInterrupt:  # a second Ctrl-C while a command winds down
+        print("interrupted", file=sys.stderr)
+        return EXIT_CANCELLED
 
 
 if __name__ == "__main__":

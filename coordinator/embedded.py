@@ -42,7 +42,8 @@ def run_solve(instance: ProblemInstance, options: SolveOptions, *, workers: int,
     """Solve ``instance`` with ``workers`` local worker processes over zenoh on loopback (and
     whatever joins through ``connect``), through the scheduler with this one problem; returns
     the summary and the finished solve. ``on_snapshot(snapshot, local_workers)`` sees every
-    snapshot (and the local workers, for fault injection)."""
+    snapshot (and the local workers, for fault injection). A ``KeyboardInterrupt`` (Ctrl-C)
+    cancels the solve: the summary and the solve are what was refined so far."""
     import zenoh
 
     from common.transport import free_tcp_endpoint, session_config
@@ -63,11 +64,15 @@ def run_solve(instance: ProblemInstance, options: SolveOptions, *, workers: int,
         scheduler = Scheduler(pool)
         problem = scheduler.submit(instance, options)
         snap = None
-        for snap in scheduler.follow(problem.id):
-            if progress is not None:
-                progress.update(snap)
-            if on_snapshot is not None:
-                on_snapshot(snap, local)
+        try:
+            for snap in scheduler.follow(problem.id):
+                if progress is not None:
+                    progress.update(snap)
+                if on_snapshot is not None:
+                    on_snapshot(snap, local)
+        except KeyboardInterrupt:  # Ctrl-C: what was refined so far, status cancelled
+            problem.state.cancel()
+            snap = problem.state.snapshot(len(pool.workers()))
         if progress is not None and snap is not None:
             progress.update(snap, final=True)
         return problem.state.summary(len(pool.workers())), problem.state

@@ -101,3 +101,27 @@ def test_domains_lists_both_domains_with_problems():
     assert any(p["name"] == "find-the-can" for p in domains["find_the_can"]["problems"])
     text = stamp("domains", timeout=60)
     assert "cluttered_table" in text.stdout and "--problem cluttered-15" in text.stdout
+
+
+@pytest.mark.slow
+def test_ctrl_c_cancels_prints_the_summary_so_far_writes_the_policy_and_exits_130(tmp_path):
+    import signal
+    import time
+
+    from common.policy_file import read_policy
+
+    out = tmp_path / "p.json"
+    solve = subprocess.Popen(
+        [*STAMP, "solve", "cluttered_table", "--problem", "clear-delicate-6", "--workers", "2",
+         "--json", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env=ENV)
+    time.sleep(4.0)  # workers up, refinement under way
+    solve.send_signal(signal.SIGINT)
+    stdout, stderr = solve.communicate(timeout=60)
+    assert solve.returncode == 130, stderr
+    assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr
+    summary = last_json(stdout)
+    assert summary["status"] == "cancelled" and summary["coverage"] < 1.0
+    policy = read_policy(out)
+    assert dict(policy.stats)["status"] == "cancelled"
+    assert dict(policy.stats)["coverage"] == summary["coverage"]
