@@ -251,7 +251,7 @@ class SolveState:
             refined_paths=values[1], total_paths=values[2], prg_nodes=len(self.prg),
             jobs_in_flight=len(self.leases), workers=workers,
             refined_actions=self.stats.refined_actions, jobs_done=self.stats.jobs_done,
-            status=self.status)
+            status=self.status, worker_time_s=self.stats.worker_time_s)
 
     def publish(self, workers: int = 0) -> CoverageSnapshot | None:
         """A snapshot if coverage, path counts, jobs in flight, workers, PRG nodes or the status

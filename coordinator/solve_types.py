@@ -78,6 +78,7 @@ class CoverageSnapshot:
     refined_actions: int
     jobs_done: int
     status: Status
+    worker_time_s: float = 0.0
 
     def to_plain(self) -> dict[str, Any]:
         return {
@@ -92,6 +93,7 @@ class CoverageSnapshot:
             "refined_actions": self.refined_actions,
             "jobs_done": self.jobs_done,
             "status": self.status,
+            "worker_time_s": round(self.worker_time_s, 4),
         }
 
 

@@ -1,4 +1,9 @@
-"""What the routes depend on: the running service, and the bearer token when one is set."""
+"""What the routes depend on: the running service, and the bearer token when one is set.
+
+Dependencies, and routes that never wait (reads of the hub's records), are ``async``: a plain
+function would be run in a worker thread for every request, which costs more than the route
+itself (measured: a third of the requests per second). Routes that wait for the scheduler's
+thread are plain functions, so the event loop never blocks."""
 
 from __future__ import annotations
 
@@ -13,11 +18,11 @@ from coordinator.service.runtime import Service
 _bearer = HTTPBearer(auto_error=False, description="the service's token (stamp serve --token)")
 
 
-def get_service(request: Request) -> Service:
+async def get_service(request: Request) -> Service:
     return request.app.state.service
 
 
-def require_token(
+async def require_token(
     request: Request,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> None:

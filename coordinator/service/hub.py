@@ -8,7 +8,9 @@ the scheduler's thread) and what the HTTP layer reads (in its threads), under on
 - its **events**, numbered from 1 in order: ``status`` (every change of status), ``snapshot``
   (every coverage change, at most one per :data:`SNAPSHOT_INTERVAL_S`: a snapshot arriving
   sooner waits, and a later one replaces it, until the interval has passed; the last one before
-  an end is always sent) and a final ``done`` with the summary. A reader asks for the events
+  an end is always sent) and a final ``done`` with the summary. Every event's data has ``t``,
+  when it was sent (seconds since the epoch); a snapshot's also ``at``, when the scheduler
+  published it (the two differ by the time it was held back). A reader asks for the events
   after the last id it has (:meth:`ProblemHub.events_after`), so a stream resumed with
   ``Last-Event-ID`` has no gaps; :data:`EVENT_LOG_GRACE_S` after a problem's end was stored,
   its log keeps only its last snapshot, status and ``done`` (with their ids): what a client
@@ -41,6 +43,8 @@ log = logging.getLogger(__name__)
 
 SNAPSHOT_INTERVAL_S = 0.05
 """Least time between two ``snapshot`` events of one problem (at most 20 per second)."""
+VIEW_MAX_AGE_S = 0.05
+"""How long a running problem's cached view may be shown (its ``time_s`` goes on)."""
 EVENT_LOG_GRACE_S = 60.0
 """How long an ended problem keeps its whole event log (then only its last events)."""
 
@@ -78,6 +82,9 @@ class ProblemRecord:
     pending: dict[str, Any] | None = None
     """A snapshot held back by the rate limit."""
     last_snapshot_at: float = 0.0
+    version: int = 0
+    """Counts the changes of what :meth:`ProblemHub.view_json` shows (its cache key)."""
+    cached: tuple[int, float, bytes] | None = None
 
     @property
     def ended(self) -> bool:
@@ -143,6 +150,7 @@ class ProblemHub:
         with self._lock:
             record.status, record.error, record.finished_at = "failed", error, time.time()
             record.summary = {"status": "failed", "error": error}
+            record.version += 1
             self._append(record, "status", {"status": "failed"})
             self._append(record, "done", self._done_data(record))
             record.stored = True
@@ -159,6 +167,22 @@ class ProblemHub:
             record = self._records.get(problem_id)
             return None if record is None else _view(record, timeline=True)
 
+    def view_json(self, problem_id: str, max_age: float = VIEW_MAX_AGE_S) -> bytes | None:
+        """:meth:`view` as JSON bytes, made again only when the record changed or, while it
+        runs (its time goes on), when the last one is ``max_age`` seconds old."""
+        with self._lock:
+            record = self._records.get(problem_id)
+            if record is None:
+                return None
+            now = time.monotonic()
+            cached = record.cached
+            if cached is not None and cached[0] == record.version and (
+                    record.ended or now - cached[1] < max_age):
+                return cached[2]
+            body = json.dumps(_view(record, timeline=True)).encode()
+            record.cached = (record.version, now, body)
+            return body
+
     def listing(self, status: str | None, limit: int, offset: int) -> tuple[list[dict], int]:
         """A page of problems, newest first, optionally of one status; and how many match."""
         with self._lock:
@@ -174,7 +198,9 @@ class ProblemHub:
     def attach(self, problem: Problem) -> None:
         """Link a record to its solve in the scheduler (its live policy)."""
         with self._lock:
-            self._records[problem.id].state = problem.state
+            record = self._records[problem.id]
+            record.state = problem.state
+            record.version += 1
 
     # -- the scheduler's listener ---------------------------------------------------------------
 
@@ -182,9 +208,10 @@ class ProblemHub:
         record = self._records.get(problem.id)
         if record is None:
             return
-        data = snap.to_plain()
+        data = {**snap.to_plain(), "at": time.time()}  # "t" says when it was sent
         with self._lock:
             record.snapshot = data
+            record.version += 1
             if snap.status != "queued":
                 record.timeline.append([round(snap.elapsed, 4), snap.coverage])
             if snap.status != record.status:
@@ -212,6 +239,7 @@ class ProblemHub:
             record.summary = state.summary(record.snapshot["workers"] if record.snapshot else 0)
             record.error = state.error
             record.status = state.status
+            record.version += 1
             self._append(record, "done", self._done_data(record))
             summary, timeline = dict(record.summary), list(record.timeline)
         self._notify(problem.id)
@@ -314,6 +342,7 @@ class ProblemHub:
         with self._lock:
             record.stored, record.has_policy = True, policy is not None
             record.state = None
+            record.version += 1
             self._compact.append((time.monotonic(), record))
         if self.on_stored is not None:
             self.on_stored(record.id)
@@ -370,8 +399,8 @@ def _view(record: ProblemRecord, timeline: bool) -> dict[str, Any]:
         "prg_nodes": snap.get("prg_nodes", 0),
         "refined_actions": snap.get("refined_actions", 0),
         "jobs_in_flight": snap.get("jobs_in_flight", 0),
-        "time_s": snap.get("elapsed", 0.0),
-        "worker_time_s": summary.get("worker_time_s", _worker_time(record)),
+        "time_s": _time_solving(record, snap),
+        "worker_time_s": summary.get("worker_time_s", snap.get("worker_time_s", 0.0)),
         "error": record.error,
         "has_policy": record.has_policy or record.state is not None and (
             record.state.dag is not None),
@@ -382,6 +411,10 @@ def _view(record: ProblemRecord, timeline: bool) -> dict[str, Any]:
     return out
 
 
-def _worker_time(record: ProblemRecord) -> float:
-    state = record.state
-    return 0.0 if state is None else round(state.stats.worker_time_s, 4)
+def _time_solving(record: ProblemRecord, snap: dict[str, Any]) -> float:
+    """Seconds of solving: the last snapshot's, or for a running problem the time since it
+    started (snapshots come only when something changes)."""
+    elapsed = snap.get("elapsed", 0.0)
+    if record.status == "running" and record.started_at is not None:
+        elapsed = max(elapsed, time.time() - record.started_at)
+    return round(elapsed, 4)

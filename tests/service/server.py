@@ -33,8 +33,19 @@ class Server:
         self.log = log or db.with_suffix(".log")
         self.process: subprocess.Popen | None = None
         self.url = ""
+        self.http = httpx.Client(timeout=30.0)
+        """One client for every request (a new one costs about 40 ms)."""
 
     def start(self, timeout: float = 60.0) -> Self:
+        """Start it and wait until it is ready (it is stopped again if it never is)."""
+        try:
+            return self._start(timeout)
+        except BaseException:
+            if self.process is not None and self.process.poll() is None:
+                self.kill()
+            raise
+
+    def _start(self, timeout: float) -> Self:
         command = [sys.executable, "-m", "cli", "serve", "--http", "127.0.0.1:0",
                    "--listen", free_tcp_endpoint(), "--workers", str(self.workers),
                    "--db", str(self.db), "--log-dir", str(self.db.parent / "worker-logs"),
@@ -70,9 +81,8 @@ class Server:
         return {"Authorization": f"Bearer {self.token}"} if self.token else {}
 
     def request(self, method: str, path: str, **kw: Any) -> httpx.Response:
-        kw.setdefault("timeout", 30.0)
         headers = {**self.headers(), **kw.pop("headers", {})}
-        return httpx.request(method, self.url + path, headers=headers, **kw)
+        return self.http.request(method, self.url + path, headers=headers, **kw)
 
     def get(self, path: str, **kw: Any) -> httpx.Response:
         return self.request("GET", path, **kw)
@@ -123,3 +133,4 @@ class Server:
     def __exit__(self, *exc: object) -> None:
         if self.process is not None and self.process.poll() is None:
             self.stop()
+        self.http.close()

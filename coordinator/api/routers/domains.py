@@ -13,5 +13,5 @@ router = APIRouter(prefix="/domains", tags=["domains"])
 
 
 @router.get("", response_model=list[DomainPublic], response_model_by_alias=True)
-def list_domains() -> Any:
+async def list_domains() -> Any:
     return [d.to_plain() for d in installed_domains().values()]

@@ -14,7 +14,7 @@ from coordinator.api.deps import ServiceDep
 from coordinator.api.schemas import ProblemCreate, ProblemPage, ProblemPublic, ProblemStatus
 from coordinator.api.views import dag_view
 from coordinator.service.requests import RequestError
-from coordinator.service.runtime import Conflict, NotFound, Service
+from coordinator.service.runtime import Conflict
 
 router = APIRouter(prefix="/problems", tags=["problems"])
 
@@ -26,7 +26,7 @@ def _not_found(problem_id: str) -> HTTPException:
     return HTTPException(status.HTTP_404_NOT_FOUND, detail=f"Problem {problem_id} not found")
 
 
-def existing(problem_id: str, service: ServiceDep) -> str:
+async def existing(problem_id: str, service: ServiceDep) -> str:
     """The id of a problem the service knows (404 otherwise)."""
     if service.hub is None or service.hub.get(problem_id) is None:
         raise _not_found(problem_id)
@@ -53,7 +53,7 @@ def create_problem(body: ProblemCreate, service: ServiceDep, response: Response)
 
 
 @router.get("", response_model=ProblemPage)
-def list_problems(service: ServiceDep,
+async def list_problems(service: ServiceDep,
                   status_: Annotated[ProblemStatus | None, Query(alias="status")] = None,
                   limit: Annotated[int, Query(ge=1, le=1000)] = 50,
                   offset: Annotated[int, Query(ge=0)] = 0) -> Any:
@@ -63,10 +63,17 @@ def list_problems(service: ServiceDep,
     return {"items": items, "total": total, "limit": limit, "offset": offset}
 
 
-@router.get("/{problem_id}", response_model=ProblemPublic,
-            responses={404: {"description": "no such problem"}})
-def get_problem(problem_id: ExistingId, service: ServiceDep) -> Any:
-    return _view(service, problem_id)
+@router.get("/{problem_id}", response_class=Response,
+            responses={200: {"model": ProblemPublic, "description": "the problem"},
+                       404: {"description": "no such problem"}})
+async def get_problem(problem_id: ExistingId, service: ServiceDep) -> Response:
+    """The problem as it stands: status, coverage, paths, timeline, times, errors. (Served
+    from the hub's cached JSON: this is the route clients poll.)"""
+    assert service.hub is not None
+    body = service.hub.view_json(problem_id)
+    if body is None:
+        raise _not_found(problem_id)
+    return Response(body, media_type="application/json")
 
 
 @router.delete("/{problem_id}", response_model=ProblemPublic,
@@ -148,10 +155,3 @@ def _event_id(text: str | None) -> int:
     except ValueError:
         return 0
     return max(value, 0)
-
-
-def _view(service: Service, problem_id: str) -> dict[str, Any]:
-    try:
-        return service.view(problem_id)
-    except NotFound:
-        raise _not_found(problem_id) from None
