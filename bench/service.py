@@ -41,6 +41,7 @@ import httpx
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from cli.client_commands import Client  # noqa: E402
 from tests.service.server import Server  # noqa: E402 - the tests' real-process harness
 
 log = logging.getLogger("bench.service")
@@ -64,21 +65,11 @@ def percentile(values, q):
 
 
 def sse(server: Server, problem_id: str, on_event) -> None:
-    """Read a problem's event stream to its end, calling ``on_event(kind, data, received)``."""
-    fields: dict[str, str] = {}
-    with server.http.stream("GET", f"{server.url}/v1/problems/{problem_id}/events",
-                             headers={"Accept": "text/event-stream"},
-                             timeout=httpx.Timeout(10.0, read=120.0)) as stream:
-        for line in stream.iter_lines():
-            if line.startswith(":"):
-                continue
-            if line:
-                key, _, value = line.partition(": ")
-                fields[key] = value
-                continue
-            if "data" in fields:
-                on_event(fields["event"], json.loads(fields["data"]), time.time())
-            fields = {}
+    """Read a problem's event stream to its end with ``stamp watch``'s own client, calling
+    ``on_event(kind, data, received)``."""
+    client = Client(server.url, None, timeout=120.0)
+    for _, kind, data in client.events(f"/v1/problems/{problem_id}/events", None):
+        on_event(kind, data, time.time())
 
 
 # -- sections -------------------------------------------------------------------------------------

@@ -27,7 +27,7 @@ from typing import Any
 
 from cli.arguments import fraction, non_negative_int, positive_float
 from cli.exit_codes import EXIT_BAD_INPUT, EXIT_OF_STATUS, EXIT_OK, EXIT_UNAVAILABLE
-from cli.solve_command import ProgressLine
+from cli.solve_command import ProgressLine, print_result
 
 DEFAULT_SERVER = "http://127.0.0.1:8000"
 RECONNECTS = 20
@@ -195,12 +195,8 @@ def _watch(client: Client, args: argparse.Namespace) -> int:
     if snap is not None:
         progress.update(snap, final=True)
     view = client.json("GET", f"/v1/problems/{args.id}")
-    if args.json:
-        print(json.dumps(view))
-    else:
-        for key in ("status", "coverage", "goal_probability", "refined_paths", "total_paths",
-                    "refined_actions", "time_s", "worker_time_s"):
-            print(f"{key:<17} {view[key]}")
+    print_result(view, args.json, ("status", "coverage", "goal_probability", "refined_paths",
+                                   "total_paths", "refined_actions", "time_s", "worker_time_s"))
     if view.get("error"):
         print(f"error: {view['error']}", file=sys.stderr)
     return EXIT_OF_STATUS.get(view["status"], EXIT_UNAVAILABLE)

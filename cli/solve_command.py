@@ -105,13 +105,18 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 
         write_policy(policy_file(solve), args.out)
         summary["policy_file"] = str(Path(args.out))
-    if args.json:
-        print(json.dumps(summary))
-    else:
-        for key in ("status", "coverage", "goal_probability", "refined_paths", "total_paths",
-                    "prg_nodes", "refined_actions", "time_s"):
-            print(f"{key:<17} {summary[key]}")
+    print_result(summary, args.json, ("status", "coverage", "goal_probability", "refined_paths",
+                                      "total_paths", "prg_nodes", "refined_actions", "time_s"))
     return EXIT_OF_STATUS[summary["status"]]
+
+
+def print_result(result: dict, as_json: bool, keys: tuple[str, ...]) -> None:
+    """A solve's result on stdout: one JSON object, or ``keys`` one per line."""
+    if as_json:
+        print(json.dumps(result))
+        return
+    for key in keys:
+        print(f"{key:<17} {result[key]}")
 
 
 def add_solve_commands(sub: argparse._SubParsersAction) -> None:

@@ -230,7 +230,7 @@ class Scheduler:
                 continue
             try:
                 future.set_result(fn())
-            except BaseException as exc:  # noqa: BLE001 - the caller gets it through the future
+            except Exception as exc:  # noqa: BLE001 - the caller gets it through the future
                 future.set_exception(exc)
 
     def _start_queued(self) -> None:
@@ -292,9 +292,9 @@ class Scheduler:
                          key=lambda p: (-p.priority, p.seq))
         for worker in self.dispatcher.idle_workers():
             for problem in running:
-                job = problem.state.warm_up_job(worker)
-                if (worker, job.scene_digest) in self._warmed:
+                if (worker, problem.state.instance.scene.digest()) in self._warmed:
                     continue
+                job = problem.state.warm_up_job(worker)
                 if self.dispatcher.submit(job, worker_id=worker) is not None:
                     self._warmed.add((worker, job.scene_digest))
                     self._warm_ups.add(job.job_id)

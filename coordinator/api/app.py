@@ -12,14 +12,14 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from fastapi import Depends, FastAPI
-from fastapi.responses import FileResponse
+from fastapi import Depends, FastAPI, Request, status
+from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from coordinator.api.deps import require_token
 from coordinator.api.limits import MAX_BODY_BYTES, BodySizeLimit
 from coordinator.api.routers import domains, health, problems, workers
-from coordinator.service.runtime import Service
+from coordinator.service.runtime import Service, Unavailable
 
 DASHBOARD = Path(__file__).resolve().parent / "dashboard"
 API_VERSION = "1"
@@ -41,6 +41,10 @@ def create_app(service: Service, token: str | None = None,
     for router in (problems.router, workers.router, domains.router):
         app.include_router(router, prefix="/v1", dependencies=secured)
     app.include_router(health.router)
+
+    @app.exception_handler(Unavailable)
+    async def unavailable(request: Request, exc: Unavailable) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status.HTTP_503_SERVICE_UNAVAILABLE)
 
     @app.get("/openapi.json", include_in_schema=False, dependencies=secured)
     def openapi() -> dict[str, Any]:

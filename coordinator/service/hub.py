@@ -191,10 +191,6 @@ class ProblemHub:
             page = matching[offset:offset + limit]
             return [_view(r, timeline=False) for r in page], len(matching)
 
-    def live_state(self, problem_id: str) -> SolveState | None:
-        record = self._records.get(problem_id)
-        return None if record is None else record.state
-
     def attach(self, problem: Problem) -> None:
         """Link a record to its solve in the scheduler (its live policy)."""
         with self._lock:

@@ -10,13 +10,14 @@ ended ones keep their summary, timeline and policy, unfinished ones are queued a
 
 from __future__ import annotations
 
+import concurrent.futures
 import json
 import logging
 import secrets
 import threading
 import time
 from contextlib import ExitStack
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +42,10 @@ class Conflict(RuntimeError):
     """The problem is not in a state that allows this (the message says which)."""
 
 
+class Unavailable(RuntimeError):
+    """The scheduler's thread did not answer in time (it is stuck or stopping)."""
+
+
 @dataclass(frozen=True)
 class ServiceConfig:
     """How the service runs: the database file, zenoh endpoints to listen on (workers connect
@@ -54,7 +59,6 @@ class ServiceConfig:
     max_active: int | None = 8
     log_dir: Path | None = None
     namespace: str = "stamp"
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 class Service:
@@ -155,8 +159,15 @@ class Service:
         self.scheduler.call_soon(lambda: self.scheduler.forget(problem_id))
 
     def _call(self, fn):
+        """``fn()``, run in the scheduler's thread; :class:`Unavailable` after
+        :data:`CALL_TIMEOUT_S`."""
         assert self.scheduler is not None
-        return self.scheduler.call_soon(fn).result(timeout=CALL_TIMEOUT_S)
+        if not self.ready:
+            raise Unavailable("the scheduler is not running")
+        try:
+            return self.scheduler.call_soon(fn).result(timeout=CALL_TIMEOUT_S)
+        except concurrent.futures.TimeoutError:
+            raise Unavailable(f"the scheduler did not answer within {CALL_TIMEOUT_S:g} s") from None
 
     # -- what the routes call -------------------------------------------------------------------
 
