@@ -203,15 +203,16 @@ def _watch(client: Client, args: argparse.Namespace) -> int:
 
 
 def _fetch(client: Client, args: argparse.Namespace) -> int:
-    body = client.raw(f"/v1/problems/{args.id}/policy")
+    from common.files import output_problem, write_atomically
+
     out = Path(args.out)
-    temporary = out.with_name(f".{out.name}.part")
+    if problem := output_problem(out):
+        raise ClientError(EXIT_BAD_INPUT, f"--out {out}: {problem}")
+    body = client.raw(f"/v1/problems/{args.id}/policy")
     try:
-        temporary.write_bytes(body)
-        temporary.replace(out)
+        write_atomically(out, body)
     except OSError as exc:
-        temporary.unlink(missing_ok=True)
-        raise ClientError(EXIT_BAD_INPUT, f"cannot write {out}: {exc.strerror or exc}") from None
+        raise ClientError(EXIT_BAD_INPUT, f"--out {out}: {exc.strerror or exc}") from None
     coverage = json.loads(body).get("stats", {}).get("coverage")
     print(f"{out}: policy of {args.id}, coverage {coverage}", file=sys.stderr)
     return EXIT_OK

@@ -10,11 +10,12 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import sys
 import time
 from collections.abc import Sequence
 
-from cli.arguments import non_negative_int
+from cli.arguments import non_negative_int, positive_float
 from cli.exit_codes import EXIT_CANCELLED
 from cli.client_commands import add_client_commands
 from cli.network_commands import add_network_commands
@@ -55,7 +56,8 @@ def _cmd_ssp(args: argparse.Namespace) -> int:
         "problem": parsed.problem.name,
         "horizon": args.horizon,
         "goal_probability": result.goal_probability,
-        "expected_cost": result.expected_cost,
+        # JSON has no infinity: a cost that overflows a float is said as "inf".
+        "expected_cost": result.expected_cost if math.isfinite(result.expected_cost) else "inf",
         "states_expanded": result.states_expanded,
         "policy_size": result.policy_size,
         "atoms": len(task.atoms),
@@ -88,7 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     ssp.add_argument("--horizon", type=non_negative_int, default=None,
                      help="at most H actions (a finite-horizon, non-stationary policy); default unbounded")
     ssp.add_argument("--heuristic", choices=("hmax", "zero"), default="hmax", help=argparse.SUPPRESS)
-    ssp.add_argument("--time-limit", type=float, default=float("inf"), metavar="S",
+    ssp.add_argument("--time-limit", type=positive_float, default=float("inf"), metavar="S",
                      help="give up after S seconds (exit code 3)")
     ssp.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     ssp.set_defaults(run=_cmd_ssp)

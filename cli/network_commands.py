@@ -65,18 +65,16 @@ def _cmd_router(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    import zenoh
-
-    from common.transport import session_config
+    from common.transport import EndpointError, open_session
 
     stop = threading.Event()
     for signum in (signal.SIGTERM, signal.SIGINT):
         signal.signal(signum, lambda *_: stop.set())
     try:
-        with zenoh.open(session_config(listen=args.listen, mode="router")):
+        with open_session(args.listen, mode="router"):
             log.info("router listening on %s", ", ".join(args.listen))
             stop.wait()
-    except zenoh.ZError as exc:
-        print(f"error: cannot listen on {', '.join(args.listen)}: {exc}", file=sys.stderr)
+    except EndpointError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     return EXIT_OK

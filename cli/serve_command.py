@@ -90,8 +90,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
 
     import uvicorn
-    import zenoh
 
+    from common.transport import EndpointError
     from coordinator.api.app import create_app
     from coordinator.service.runtime import Service, ServiceConfig
     from coordinator.store import StoreError
@@ -102,8 +102,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
                                     log_dir=args.log_dir))
     try:
         service.start()
-    except zenoh.ZError as exc:
-        print(f"error: cannot listen on {', '.join(listen)} for workers: {exc}", file=sys.stderr)
+    except EndpointError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         sock.close()
         return EXIT_BAD_INPUT
     except StoreError as exc:

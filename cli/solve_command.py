@@ -79,9 +79,13 @@ def _cmd_domains(args: argparse.Namespace) -> int:
 
 
 def _cmd_solve(args: argparse.Namespace) -> int:
+    from common.files import output_problem
     from common.problem import DomainError, parse_overrides
     from domains.registry import get_domain
 
+    if args.out and (problem := output_problem(args.out)):
+        print(f"error: --out {args.out}: {problem}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         domain = get_domain(args.domain)
         instance = domain.build(args.problem, parse_overrides(args.set or ()), args.seed)
@@ -94,20 +98,37 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     options = SolveOptions(seed=args.seed, time_limit=args.time_limit,
                            target_coverage=args.target_coverage, order=args.order,
                            cost=args.cost, abstraction=args.abstraction)
-    summary, solve = run_solve(instance, options, workers=args.workers,
-                               connect=args.connect or (), listen=args.listen or (),
-                               progress=ProgressLine(quiet=args.quiet))
+    from common.transport import EndpointError, free_tcp_endpoint
+
+    listen = list(args.listen or ())
+    if not args.workers and not listen and not args.connect:
+        # Nobody would come: say where workers can join (a free port on loopback).
+        listen = [free_tcp_endpoint()]
+        print(f"no local workers (--workers 0): start workers with 'stamp worker --connect "
+              f"{listen[0]}'", file=sys.stderr, flush=True)
+    try:
+        summary, solve = run_solve(instance, options, workers=args.workers,
+                                   connect=args.connect or (), listen=listen,
+                                   progress=ProgressLine(quiet=args.quiet))
+    except EndpointError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     if summary["error"]:
         print(f"error: {summary['error']}", file=sys.stderr)
+    code = EXIT_OF_STATUS[summary["status"]]
     if args.out and solve.dag is not None:
         from common.policy_file import write_policy
         from coordinator.policy_export import policy_file
 
-        write_policy(policy_file(solve), args.out)
-        summary["policy_file"] = str(Path(args.out))
+        try:
+            write_policy(policy_file(solve), args.out)
+            summary["policy_file"] = str(Path(args.out))
+        except OSError as exc:  # checked before the solve; the disk may still fill up
+            print(f"error: --out {args.out}: {exc.strerror or exc}", file=sys.stderr)
+            code = EXIT_BAD_INPUT
     print_result(summary, args.json, ("status", "coverage", "goal_probability", "refined_paths",
                                       "total_paths", "prg_nodes", "refined_actions", "time_s"))
-    return EXIT_OF_STATUS[summary["status"]]
+    return code
 
 
 def print_result(result: dict, as_json: bool, keys: tuple[str, ...]) -> None:

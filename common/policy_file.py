@@ -29,7 +29,9 @@ from pathlib import Path
 from typing import Any, Literal
 
 from common.concrete_state import ConcreteState, HeldObject, Pose
+from common.files import write_atomically
 from common.problem import Goal, GoalCondition
+from common.text import printable
 from common.refinement import (
     ActionConcretization,
     ActionRef,
@@ -39,7 +41,7 @@ from common.refinement import (
     Segment,
     Value,
 )
-from common.scene import Scene
+from common.scene import Scene, body_from_plain, robot_from_plain
 
 FORMAT = "stamp-policy/1"
 """The ``format`` field of every file this module writes and the only one it reads."""
@@ -71,7 +73,7 @@ class PolicyFormatError(ValueError):
         self.field = field_path
         self.message = message
         where = f"{source}: {field_path}" if field_path else source
-        super().__init__(f"{where}: {message}")
+        super().__init__(printable(f"{where}: {message}"))
 
 
 # -- the model ------------------------------------------------------------------------------------
@@ -220,9 +222,10 @@ def policy_to_plain(policy: PolicyFile) -> dict:
 
 
 def write_policy(policy: PolicyFile, path: str | Path) -> None:
-    """Write ``policy`` as JSON to ``path`` (floats written exactly: Python's shortest repr)."""
+    """Write ``policy`` as JSON to ``path``, atomically (floats written exactly: Python's
+    shortest repr); ``OSError`` if it cannot be written."""
     text = json.dumps(policy_to_plain(policy), indent=1, allow_nan=False)
-    Path(path).write_text(text + "\n")
+    write_atomically(path, (text + "\n").encode())
 
 
 # -- reading ----------------------------------------------------------------------------------------
@@ -294,6 +297,15 @@ class _Fields:
         except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
             detail = f"missing {exc}" if isinstance(exc, KeyError) else str(exc)
             raise self.fail(f"malformed ({detail})") from None
+
+
+def _read_scene(f: _Fields) -> Scene:
+    """The scene, each body and the robot read on their own, so an error names which."""
+    bodies = tuple(b.convert(body_from_plain) for b in f.get("bodies").items())
+    robot = f.get("robot").convert(robot_from_plain)
+    metadata = f.get("metadata", optional=True)
+    return f.convert(lambda _: Scene(bodies, robot, tuple(
+        (str(k), str(v)) for k, v in (metadata.value or ()))))
 
 
 def _read_goal(f: _Fields) -> Goal:
@@ -427,19 +439,60 @@ def _check_graph(source: str, root: int, nodes: Sequence[PolicyNode]) -> None:
                 colour[node_id] = 2
 
 
+def _check_dimensions(source: str, scene: Scene, nodes: Sequence[PolicyNode]) -> None:
+    """Every node's robot configuration and every waypoint has the robot's dimension."""
+    robot = scene.robot
+    for i, n in enumerate(nodes):
+        if n.state is not None:
+            try:
+                size = len(robot.vector_from_config(n.state.robot))
+            except ValueError as exc:
+                raise PolicyFormatError(source, f"nodes[{i}].state.robot", str(exc)) from None
+            if size != robot.dimension:
+                raise PolicyFormatError(
+                    source, f"nodes[{i}].state.robot",
+                    f"{size} values, but the robot {robot.name!r} has {robot.dimension}")
+        for j, segment in enumerate(n.edge.segments if n.edge else ()):
+            for k, q in enumerate(segment.path):
+                if len(q) != robot.dimension:
+                    raise PolicyFormatError(
+                        source, f"nodes[{i}].edge.segments[{j}].path[{k}]",
+                        f"{len(q)} values, but the robot {robot.name!r} has {robot.dimension}")
+
+
+def _first_non_finite(data: Any) -> str | None:
+    """The field path of the first number in ``data`` that is not finite (NaN, infinite),
+    or ``None`` (walked without recursion: a file may be nested deeply)."""
+    stack: list[tuple[str, Any]] = [("", data)]
+    while stack:
+        path, value = stack.pop()
+        if isinstance(value, float) and not math.isfinite(value):
+            return path or "(the file)"
+        if isinstance(value, dict):
+            stack.extend((f"{path}.{k}" if path else str(k), v) for k, v in value.items())
+        elif isinstance(value, list):
+            stack.extend((f"{path}[{i}]", v) for i, v in enumerate(value))
+    return None
+
+
 def policy_from_plain(data: Any, source: str = "<policy>") -> PolicyFile:
     """Read the JSON object of a policy file; :class:`PolicyFormatError` names the bad field."""
     top = _Fields(source, "", data)
     if not isinstance(data, Mapping):
         raise PolicyFormatError(source, None, "a policy file is a JSON object")
+    bad = _first_non_finite(data)
+    if bad is not None:
+        raise PolicyFormatError(source, bad, "every number must be finite (not NaN or "
+                                             "infinite)")
     fmt = data.get("format")
     if fmt != FORMAT:
         raise PolicyFormatError(source, "format", f"expected {FORMAT!r}, got {fmt!r}")
-    scene = top.get("scene").convert(Scene.from_plain)
+    scene = _read_scene(top.get("scene"))
     goal = _read_goal(top.get("goal"))
     root = top.get("root").integer()
     nodes = tuple(_read_node(n) for n in top.get("nodes").items())
     _check_graph(source, root, nodes)
+    _check_dimensions(source, scene, nodes)
     problem_f = top.get("problem", optional=True)
     problem = problem_f.value or {}
     if not isinstance(problem, Mapping):
@@ -471,6 +524,9 @@ def read_policy(path: str | Path) -> PolicyFile:
         raise PolicyFormatError(
             source, None, f"not JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}"
         ) from None
+    except RecursionError:
+        raise PolicyFormatError(source, None, "not a policy file: its JSON is nested too "
+                                              "deeply") from None
     return policy_from_plain(data, source)
 
 

@@ -31,11 +31,24 @@ Rgba = tuple[float, float, float, float]
 Limits = tuple[tuple[float, float], ...]
 
 
+def _positive(owner: str, **sizes: float) -> None:
+    """``ValueError`` unless every size is a positive, finite number (a body has a volume)."""
+    for name, value in sizes.items():
+        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            raise ValueError(f"a {owner}'s {name} must be a positive number, not {value!r}")
+
+
 @dataclass(frozen=True)
 class Box:
     """A box centred on its pose, with half extents (m) along its local axes."""
 
     half_extents: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        if len(self.half_extents) != 3:
+            raise ValueError(f"a box has 3 half extents, not {len(self.half_extents)}")
+        _positive("box", **dict(zip(("x half extent", "y half extent", "z half extent"),
+                                    self.half_extents)))
 
 
 @dataclass(frozen=True)
@@ -45,12 +58,18 @@ class Cylinder:
     radius: float
     height: float
 
+    def __post_init__(self) -> None:
+        _positive("cylinder", radius=self.radius, height=self.height)
+
 
 @dataclass(frozen=True)
 class Sphere:
     """A sphere centred on its pose."""
 
     radius: float
+
+    def __post_init__(self) -> None:
+        _positive("sphere", radius=self.radius)
 
 
 @dataclass(frozen=True)
@@ -59,6 +78,9 @@ class Urdf:
 
     path: str
     scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        _positive("URDF body", scale=self.scale)
 
 
 Shape = Box | Cylinder | Sphere | Urdf
@@ -234,8 +256,8 @@ class Scene:
     def from_plain(cls, data: Mapping) -> Scene:
         """Rebuild a scene written by :meth:`to_plain`."""
         return cls(
-            tuple(_body_from_plain(b) for b in data["bodies"]),
-            _robot_from_plain(data["robot"]),
+            tuple(body_from_plain(b) for b in data["bodies"]),
+            robot_from_plain(data["robot"]),
             tuple((k, v) for k, v in data.get("metadata", ())),
         )
 
@@ -280,7 +302,8 @@ def _body_to_plain(b: Body) -> dict:
     }
 
 
-def _body_from_plain(d: Mapping) -> Body:
+def body_from_plain(d: Mapping) -> Body:
+    """A body of :meth:`Scene.to_plain`'s form (``KeyError``/``ValueError`` if malformed)."""
     return Body(
         d["name"],
         shape_from_plain(d["shape"]),
@@ -312,7 +335,8 @@ def _robot_to_plain(r: RobotSpec) -> dict:
     }
 
 
-def _robot_from_plain(d: Mapping) -> RobotSpec:
+def robot_from_plain(d: Mapping) -> RobotSpec:
+    """A robot of :meth:`Scene.to_plain`'s form (``KeyError``/``ValueError`` if malformed)."""
     def limits(v):
         return tuple((float(lo), float(hi)) for lo, hi in v)
 

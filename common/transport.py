@@ -31,10 +31,12 @@ Plain data and zenoh only: no PyBullet, no OMPL, nothing from ``workers``.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import re
 import secrets
 import socket
+import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -110,6 +112,74 @@ def session_config(
     for key, value in settings.items():
         config.insert_json5(key, json.dumps(value))
     return config
+
+
+class EndpointError(ValueError):
+    """An endpoint that is not one, or cannot be listened on (the message names it)."""
+
+
+_SOURCE = re.compile(r"\s+at /\S+?:\d+\.?")
+_LISTENER = re.compile(r"^Can not create a new \w+ listener bound to \S+: ")
+_OS_ERROR = re.compile(r"\[[^\[\]]*?: ([^\[\]]+ \(os error \d+\))\.?\]")
+
+
+def zenoh_message(exc: BaseException) -> str:
+    """A zenoh error's text without the Rust source locations and wrapping it carries."""
+    text = _SOURCE.sub("", str(exc))
+    text = _OS_ERROR.sub(r"\1", text)
+    return _LISTENER.sub("", " ".join(text.split()))
+
+
+def check_endpoints(*groups: Sequence[str]) -> None:
+    """:class:`EndpointError` naming the first endpoint zenoh does not read as one."""
+    for endpoints in groups:
+        for endpoint in endpoints:
+            try:
+                session_config(connect=[endpoint])
+            except Exception:  # zenoh.ZError: its configuration refused the text
+                raise EndpointError(f"invalid endpoint {endpoint!r} (expected PROTOCOL/ADDRESS, "
+                                    f"e.g. tcp/10.0.0.5:7447)") from None
+
+
+def open_session(listen: Sequence[str] = (), connect: Sequence[str] = (), *,
+                 mode: str = "peer") -> zenoh.Session:
+    """:func:`zenoh.open` on :func:`session_config`, with :class:`EndpointError` for an
+    endpoint that is not one or cannot be bound (taken, not this machine's address)."""
+    import zenoh
+
+    check_endpoints(listen, connect)
+    try:
+        return zenoh.open(session_config(listen=listen, connect=connect, mode=mode))
+    except zenoh.ZError as exc:
+        raise EndpointError(f"cannot listen on {', '.join(listen)}: {zenoh_message(exc)}"
+                            ) from None
+
+
+CONNECT_WARNING_S = 5.0
+"""How long a session may have connected to nobody before :func:`warn_if_unanswered` says so."""
+
+
+def warn_if_unanswered(session: zenoh.Session, connect: Sequence[str], log: logging.Logger,
+                       after: float = CONNECT_WARNING_S) -> threading.Timer | None:
+    """A daemon timer that logs a warning if, ``after`` seconds from now, ``session`` has
+    reached no peer or router through ``connect`` (zenoh keeps retrying without a word);
+    ``None`` when there is nothing to connect to."""
+    if not connect:
+        return None
+
+    def check() -> None:
+        try:
+            reached = list(session.info.peers_zid()) + list(session.info.routers_zid())
+        except Exception:  # noqa: BLE001 - the session closed meanwhile: nothing to say
+            return
+        if not reached:
+            log.warning("nobody answers at %s after %g s (zenoh keeps trying)",
+                        ", ".join(connect), after)
+
+    timer = threading.Timer(after, check)
+    timer.daemon = True
+    timer.start()
+    return timer
 
 
 def free_tcp_endpoint(host: str = "127.0.0.1") -> str:

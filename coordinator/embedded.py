@@ -8,6 +8,7 @@ worker processes (``coordinator.local_workers``) and solves one problem.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Sequence
 from contextlib import ExitStack
 from pathlib import Path
@@ -16,6 +17,8 @@ from typing import Any, Protocol
 from common.problem import ProblemInstance
 from coordinator.solve_state import SolveState
 from coordinator.solve_types import SolveOptions
+
+log = logging.getLogger(__name__)
 
 
 class Progress(Protocol):
@@ -43,18 +46,20 @@ def run_solve(instance: ProblemInstance, options: SolveOptions, *, workers: int,
     whatever joins through ``connect``), through the scheduler with this one problem; returns
     the summary and the finished solve. ``on_snapshot(snapshot, local_workers)`` sees every
     snapshot (and the local workers, for fault injection). A ``KeyboardInterrupt`` (Ctrl-C)
-    cancels the solve: the summary and the solve are what was refined so far."""
-    import zenoh
-
-    from common.transport import free_tcp_endpoint, session_config
+    cancels the solve: the summary and the solve are what was refined so far.
+    :class:`~common.transport.EndpointError` for an endpoint that is not one or cannot be
+    bound."""
+    from common.transport import free_tcp_endpoint, open_session, warn_if_unanswered
     from coordinator.local_workers import LocalWorkers
     from coordinator.scheduler import Scheduler
     from coordinator.worker_pool import WorkerPool
 
     endpoints = list(listen) or [free_tcp_endpoint()]
     with ExitStack() as stack:
-        session = stack.enter_context(zenoh.open(session_config(listen=endpoints,
-                                                                connect=list(connect))))
+        session = stack.enter_context(open_session(endpoints, list(connect)))
+        timer = warn_if_unanswered(session, connect, log)
+        if timer is not None:
+            stack.callback(timer.cancel)
         endpoint = local_endpoint(endpoints[0])
         pool = WorkerPool(session)
         stack.callback(pool.close)

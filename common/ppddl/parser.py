@@ -47,7 +47,7 @@ def load(paths: Iterable[str | Path]) -> ParsedFiles:
     for raw in paths:
         path = str(raw)
         try:
-            text = Path(path).read_text(encoding="utf-8", errors="replace")
+            text = Path(path).read_text(encoding="utf-8", errors="surrogateescape")
         except OSError as exc:
             raise PPDDLError(f"cannot read file: {exc.strerror or exc}", SourceLocation(path, 1, 1)) from exc
         sources.append((text, path))

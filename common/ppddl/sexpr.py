@@ -44,6 +44,11 @@ class SList:
 
 SExpr = Symbol | SList
 
+MAX_NESTING = 100
+"""Deepest nesting of lists read (the IPPC 2006/2008 files nest 13 deep at most). The parser
+and the grounder walk formulas recursively, so a deeper file is refused here, at the list
+that goes too deep, rather than with a ``RecursionError`` later."""
+
 
 def read_sexprs(text: str, path: str) -> list[SExpr]:
     """Read every top-level expression of ``text``; raise PPDDLError at unbalanced parentheses."""
@@ -67,6 +72,8 @@ def read_sexprs(text: str, path: str) -> list[SExpr]:
             continue
         location = SourceLocation(path, line, column)
         if ch == "(":
+            if len(stack) >= MAX_NESTING:
+                raise PPDDLError(f"lists nested more than {MAX_NESTING} deep", location)
             stack.append((location, []))
             i += 1
             column += 1

@@ -78,12 +78,10 @@ class Service:
     # -- life cycle -----------------------------------------------------------------------------
 
     def start(self) -> None:
-        """Open the store (``StoreError``), the zenoh session (``zenoh.ZError`` when an
-        endpoint cannot be bound), start local workers and the scheduler, and restore the
-        stored problems."""
-        import zenoh
-
-        from common.transport import session_config
+        """Open the store (``StoreError``), the zenoh session (``EndpointError`` when an
+        endpoint is not one or cannot be bound), start local workers and the scheduler, and
+        restore the stored problems."""
+        from common.transport import open_session, warn_if_unanswered
         from coordinator.embedded import local_endpoint
         from coordinator.local_workers import LocalWorkers
         from coordinator.worker_pool import WorkerPool
@@ -93,8 +91,11 @@ class Service:
             self.store = ProblemStore(config.db)
             self.hub = ProblemHub(self.store, on_stored=self._forget)
             self._stack.callback(self.hub.close)
-            session = self._stack.enter_context(zenoh.open(session_config(
-                listen=list(config.listen), connect=list(config.connect))))
+            session = self._stack.enter_context(open_session(list(config.listen),
+                                                             list(config.connect)))
+            timer = warn_if_unanswered(session, config.connect, log)
+            if timer is not None:
+                self._stack.callback(timer.cancel)
             self.pool = WorkerPool(session, config.namespace)
             self._stack.callback(self.pool.close)
             if config.workers:

@@ -42,7 +42,7 @@ def relaxed_units_of(task: GroundTask) -> list[RelaxedUnit]:
         cost = certain_cost(effect) if task.uses_costs else 1.0
         for needs, add in relaxed_units(effect):
             key = (pre | needs, add)
-            if cost < units.get(key, INFINITY):
+            if key not in units or cost < units[key]:  # an infinite cost is still a way
                 units[key] = cost
     return [RelaxedUnit(pre, add, cost) for (pre, add), cost in units.items()]
 

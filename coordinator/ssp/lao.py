@@ -113,8 +113,16 @@ class LAOStar:
             if self._hmax is None:
                 cached = (0.0, 0.0) if self.task.applicable(state) or self.task.is_goal(state) else (INFINITY, INFINITY)
             else:
-                cost = self._hmax(state)
-                steps = cost if self._hmax.unit_cost == 1.0 or cost == INFINITY else self._hmax.steps(state)
+                # Reachability comes from the step count, never from the cost: costs as large
+                # as 1e308 add up to infinity in floats without the goal being out of reach.
+                steps = self._hmax.steps(state)
+                unit = self._hmax.unit_cost
+                if steps == INFINITY:
+                    cost = INFINITY
+                elif unit is not None:
+                    cost = steps * unit
+                else:
+                    cost = self._hmax(state)
                 cached = (steps, cost)
             self._h_cache[state] = cached
         return cached
