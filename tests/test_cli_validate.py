@@ -113,3 +113,61 @@ def test_render_of_a_missing_branch_is_bad_input(policy_file, tmp_path):
     run = _stamp("render", str(policy_file), "--out", str(tmp_path / "x.gif"), "--branch", "9")
     assert run.returncode == 2 and "there is no branch 9" in run.stderr
     assert "Traceback" not in run.stderr
+
+
+def _tampered(policy_file, tmp_path, change, name="bad.json", raw=None):
+    data = json.loads(policy_file.read_text())
+    change(data)
+    path = tmp_path / name
+    path.write_text(raw if raw is not None else json.dumps(data))
+    return path
+
+
+def _root(data):
+    return next(n for n in data["nodes"] if n["id"] == data["root"])
+
+
+@pytest.mark.parametrize("change, field", [
+    (lambda d: _root(d)["state"]["objects"][0][1].__setitem__(0, float("nan")),
+     "nodes[0].state.objects[0][1][0]"),
+    (lambda d: _root(d)["state"].__setitem__("joints", [0.1, float("nan")] + [0.0] * 5),
+     "nodes[0].state.joints[1]"),
+    (lambda d: d["scene"]["bodies"][1]["pose"].__setitem__(2, float("inf")),
+     "scene.bodies[1].pose[2]"),
+], ids=["object-pose", "joint", "body-pose"])
+def test_numbers_that_are_not_finite_are_refused_naming_the_field(policy_file, tmp_path,
+                                                                 change, field):
+    bad = _tampered(policy_file, tmp_path, change)
+    run = _stamp("validate", str(bad), "--json")
+    assert run.returncode == 2 and run.stdout == "" and "Traceback" not in run.stderr
+    assert run.stderr.strip() == (f"error: {bad}: {field}: every number must be finite (not "
+                                  f"NaN or infinite)")
+
+
+def test_a_configuration_of_the_wrong_dimension_is_refused(policy_file, tmp_path):
+    bad = _tampered(policy_file, tmp_path, lambda d: _root(d)["state"].__setitem__(
+        "joints", [0.0, 0.1, 0.2]))
+    run = _stamp("validate", str(bad))
+    assert run.returncode == 2 and "Traceback" not in run.stderr
+    assert run.stderr.strip() == (f"error: {bad}: nodes[0].state.robot: 3 values, but the "
+                                  f"robot 'panda' has 7")
+    waypoint = _tampered(policy_file, tmp_path, lambda d: _root(d)["edge"]["segments"][0][
+        "path"].__setitem__(1, [0.0] * 8), "waypoint.json")
+    run = _stamp("validate", str(waypoint))
+    assert run.returncode == 2
+    assert "nodes[0].edge.segments[0].path[1]: 8 values, but the robot 'panda' has 7" in (
+        run.stderr)
+
+
+def test_a_body_without_volume_and_deep_json_are_refused(policy_file, tmp_path):
+    flat = _tampered(policy_file, tmp_path, lambda d: d["scene"]["bodies"][1].__setitem__(
+        "shape", {"type": "box", "half_extents": [0.1, 0.0, 0.1]}))
+    run = _stamp("validate", str(flat))
+    assert run.returncode == 2 and run.stderr.strip() == (
+        f"error: {flat}: scene.bodies[1]: malformed (a box's y half extent must be a positive "
+        f"number, not 0.0)")
+    deep = _tampered(policy_file, tmp_path, lambda d: None, "deep.json",
+                     raw="[" * 200_000 + "]" * 200_000)
+    run = _stamp("validate", str(deep))
+    assert run.returncode == 2 and "Traceback" not in run.stderr
+    assert run.stderr.strip() == f"error: {deep}: not a policy file: its JSON is nested too deeply"

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -125,3 +126,79 @@ def test_ctrl_c_cancels_prints_the_summary_so_far_writes_the_policy_and_exits_13
     policy = read_policy(out)
     assert dict(policy.stats)["status"] == "cancelled"
     assert dict(policy.stats)["coverage"] == summary["coverage"]
+
+
+def _one_error_line(run: subprocess.CompletedProcess) -> str:
+    assert "Traceback" not in run.stderr, run.stderr
+    lines = [line for line in run.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, run.stderr
+    return lines[0]
+
+
+@pytest.mark.parametrize("out, words", [
+    ("/nonexistent/dir/p.json", "there is no directory /nonexistent/dir"),
+    ("{tmp}", "is a directory"),
+    ("/dev/full", "is not a regular file"),
+])
+def test_an_out_path_that_cannot_be_written_is_refused_before_solving(tmp_path, out, words):
+    out = out.format(tmp=tmp_path)
+    run = stamp("solve", "find_the_can", "--workers", "2", "--out", out, timeout=60)
+    assert run.returncode == 2
+    assert _one_error_line(run) == f"error: --out {out}: {words}"  # no progress: no solve
+
+
+def test_a_written_policy_leaves_no_temporary_file(tmp_path):
+    out = tmp_path / "p.json"
+    run = stamp("solve", "find_the_can", "--workers", "2", "--out", str(out), "-q", timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert [p.name for p in tmp_path.iterdir()] == ["p.json"]
+
+
+def _taken_port():
+    import socket
+
+    taken = socket.socket()
+    taken.bind(("127.0.0.1", 0))
+    taken.listen()
+    return taken
+
+
+@pytest.mark.parametrize("command", ["solve", "serve", "router"])
+def test_endpoints_that_are_not_one_or_cannot_be_bound_are_exit_2(command, tmp_path):
+    taken = _taken_port()
+    port = taken.getsockname()[1]
+    extra = {"solve": ["find_the_can", "--workers", "0", "--time-limit", "5"],
+             "serve": ["--workers", "0", "--http", "127.0.0.1:0", "--db", str(tmp_path / "x.db")],
+             "router": []}[command]
+    cases = [("--listen", "garbage", "invalid endpoint 'garbage' (expected PROTOCOL/ADDRESS, "
+                                     "e.g. tcp/10.0.0.5:7447)"),
+             ("--listen", "tcp/8.8.8.8:7447", "cannot listen on tcp/8.8.8.8:7447: Cannot assign "
+                                              "requested address (os error 99)"),
+             ("--listen", f"tcp/127.0.0.1:{port}", f"cannot listen on tcp/127.0.0.1:{port}: "
+                                                   "Address already in use (os error 98)")]
+    if command != "router":
+        cases.append(("--connect", "garbage", "invalid endpoint 'garbage' (expected "
+                                              "PROTOCOL/ADDRESS, e.g. tcp/10.0.0.5:7447)"))
+    try:
+        for flag, endpoint, message in cases:
+            run = stamp(command, *extra, flag, endpoint, timeout=60)
+            assert run.returncode == 2, (flag, endpoint, run.stderr)
+            assert _one_error_line(run) == f"error: {message}"
+    finally:
+        taken.close()
+
+
+@pytest.mark.slow
+def test_no_local_workers_says_where_workers_join_and_a_silent_connect_is_reported():
+    alone = stamp("solve", "find_the_can", "--workers", "0", "--time-limit", "1", "-q",
+                  timeout=60)
+    assert alone.returncode == 3  # nobody came: a timeout
+    assert re.search(r"no local workers \(--workers 0\): start workers with 'stamp worker "
+                     r"--connect tcp/127\.0\.0\.1:\d+'", alone.stderr)
+    taken = _taken_port()  # listening, but not zenoh: nobody answers
+    silent = f"tcp/127.0.0.1:{taken.getsockname()[1]}"
+    taken.close()
+    run = stamp("solve", "find_the_can", "--workers", "0", "--connect", silent,
+                "--time-limit", "6.5", "-q", timeout=60)
+    assert run.returncode == 3
+    assert f"nobody answers at {silent} after 5 s (zenoh keeps trying)" in run.stderr

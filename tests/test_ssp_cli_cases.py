@@ -565,3 +565,71 @@ def test_bad_input_in_single_combined_file():
         cols={21: "(half rung", 22: "half rung"},
         message=r"\bhalf\b",
     )
+
+
+# --------------------------------------------------------------------------
+# the edges: nesting, huge costs, odd bytes, odd limits
+# --------------------------------------------------------------------------
+
+
+def _nested(kind: str, depth: int) -> str:
+    """A domain whose one action's precondition nests ``depth`` ``(and ...)`` or ``(not (not
+    ...))`` levels around ``(p)`` (an even number of ``not``: the precondition is ``(p)``)."""
+    formula = "(p)"
+    for _ in range(depth):
+        formula = f"({kind} {formula})"
+    return (f"(define (domain d) (:requirements :negative-preconditions)\n"
+            f" (:predicates (p) (q))\n"
+            f" (:action a :parameters () :precondition {formula} :effect (q)))\n"
+            f"(define (problem x) (:domain d) (:init (p)) (:goal (q)))\n")
+
+
+@pytest.mark.parametrize("kind", ["and", "not"])
+def test_deep_nesting_parses_up_to_the_limit_and_is_an_error_past_it(tmp_path, kind):
+    ok = tmp_path / "ok.pddl"
+    ok.write_text(_nested(kind, 96))  # 98 levels with the action's own lists
+    done = run_cli(ok, "--json")
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout.splitlines()[-1])["goal_probability"] == 1.0
+    deep = tmp_path / "deep.pddl"
+    deep.write_text(_nested(kind, 500))
+    refused = run_cli(deep)
+    assert refused.returncode == 2 and "Traceback" not in refused.stderr
+    # Line 3 is " (:action a ... :precondition (X (X ...": the 101st "(" opens level 101.
+    column = len(" (:action a :parameters () :precondition ") + 1 + (101 - 3) * (len(kind) + 2)
+    assert refused.stderr.strip() == (f"{deep}:3:{column}: error: lists nested more than 100 "
+                                      f"deep")
+
+
+def test_costs_that_overflow_a_float_leave_the_goal_reachable(tmp_path):
+    # p -a-> q -b-> r, each 1e308: the goal is certain; its cost, 2e308, overflows to inf.
+    path = tmp_path / "costly.pddl"
+    path.write_text(
+        "(define (domain c) (:requirements :action-costs) (:predicates (p) (q) (r))\n"
+        " (:functions (total-cost))\n"
+        " (:action a :precondition (p) :effect (and (q) (increase (total-cost) 1e308)))\n"
+        " (:action b :precondition (q) :effect (and (r) (increase (total-cost) 1e308))))\n"
+        "(define (problem x) (:domain c) (:init (p)) (:goal (r))"
+        " (:metric minimize (total-cost)))\n")
+    done = run_cli(path, "--json")
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout.splitlines()[-1])  # strict JSON: no bare Infinity
+    assert report["goal_probability"] == 1.0 and report["expected_cost"] == "inf"
+
+
+def test_undecodable_bytes_and_nul_in_a_name_are_escaped_in_the_message(tmp_path):
+    path = tmp_path / "odd.pddl"
+    path.write_bytes(b"(define (domain d) (:predicates (p))\n (:action a :parameters () "
+                     b":precondition (q\x00\xff) :effect (p)))\n"
+                     b"(define (problem x) (:domain d) (:init) (:goal (p)))\n")
+    refused = run_cli(path)
+    assert refused.returncode == 2
+    # Line 2: " (:action a :parameters () :precondition (q..." puts "q" at column 43.
+    assert refused.stderr.strip() == f"{path}:2:43: error: undefined predicate 'q\\x00\\xff'"
+
+
+@pytest.mark.parametrize("limit", ["nan", "-1", "0", "soon"])
+def test_a_time_limit_that_is_not_a_positive_number_is_bad_input(limit):
+    refused = run_cli("--example", "--time-limit", limit)
+    assert refused.returncode == 2 and "--time-limit" in refused.stderr
+    assert "Traceback" not in refused.stderr

@@ -4,11 +4,22 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import pytest
 
 from common.concrete_state import Pose
-from common.scene import Scene, panda_robot, quaternion_yaw, uav_robot, yaw_quaternion
+from common.scene import (
+    Box,
+    Cylinder,
+    Scene,
+    Sphere,
+    Urdf,
+    panda_robot,
+    quaternion_yaw,
+    uav_robot,
+    yaw_quaternion,
+)
 from workers.scenes import box_world, cluttered_table, mobile_table
 
 
@@ -42,3 +53,15 @@ def test_yaw_quaternion_inverse():
     for yaw in (-3.1, -1.0, 0.0, 0.5, 3.1):
         assert quaternion_yaw(yaw_quaternion(yaw)) == pytest.approx(yaw)
     assert quaternion_yaw(yaw_quaternion(math.pi)) == pytest.approx(math.pi)
+
+
+@pytest.mark.parametrize("make, words", [
+    (lambda: Box((0.1, 0.0, 0.1)), "box's y half extent must be a positive number, not 0.0"),
+    (lambda: Box((0.1, 0.1)), "a box has 3 half extents, not 2"),
+    (lambda: Cylinder(0.03, float("nan")), "cylinder's height must be a positive number"),
+    (lambda: Sphere(-0.1), "sphere's radius must be a positive number, not -0.1"),
+    (lambda: Urdf("tray/traybox.urdf", 0.0), "URDF body's scale must be a positive number"),
+])
+def test_a_shape_without_volume_is_refused(make, words):
+    with pytest.raises(ValueError, match=re.escape(words)):
+        make()
