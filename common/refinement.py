@@ -305,7 +305,8 @@ class RefinementJob:
     library's problem-level plain data (e.g. slot positions; given as a mapping, kept as sorted
     ``(key, value)`` pairs in wire form); ``problem_key`` says which problem the job is for (logs,
     and the coordinator's worker preference); ``seed`` makes the job reproducible up to time
-    budgets; ``(job_id, attempt)`` identifies the answer.
+    budgets; ``(job_id, attempt)`` identifies the answer, and ``reply_to`` names the
+    coordinator it goes to (``common.transport.Keys.result``; the worker pool sets it).
     """
 
     job_id: str
@@ -319,6 +320,7 @@ class RefinementJob:
     params: tuple[tuple[str, Any], ...] = ()
     attempt: int = 0
     scene_digest: str = ""
+    reply_to: str = ""
     version: int = PROTOCOL_VERSION
 
     def __post_init__(self) -> None:
@@ -341,6 +343,7 @@ class RefinementJob:
             "kind": "refinement-job",
             "job_id": self.job_id,
             "attempt": self.attempt,
+            "reply_to": self.reply_to,
             "problem_key": self.problem_key,
             "domain": self.domain,
             "params": _plain_params(self.params_dict),
@@ -374,6 +377,7 @@ class RefinementJob:
                               float(b["motion_time"])),
                 params=tuple(sorted(dict(data.get("params", {})).items())),
                 attempt=int(data.get("attempt", 0)),
+                reply_to=str(data["reply_to"]),
             )
         except WireFormatError:
             raise
@@ -412,7 +416,7 @@ class RefinementFailure:
     reason: str = ""
 
 
-Status = Literal["refined", "failed", "timeout", "missing-scene"]
+Status = Literal["refined", "failed", "timeout", "missing-scene", "busy"]
 
 
 @dataclass(frozen=True)
@@ -424,7 +428,8 @@ class RefinementResult:
     - ``failed`` / ``timeout``: ``concretizations`` is the refined prefix that led to
       ``failure.depth`` (so ``len(concretizations) == failure.depth`` when the depth is known);
     - ``missing-scene``: the job named a scene by digest that the worker does not hold (it was
-      not run; send it again with its scene).
+      not run; send it again with its scene);
+    - ``busy``: the worker holds another job (of this or another coordinator); it was not run.
 
     ``samples_per_depth`` counts the candidates drawn at each step, ``time_s`` the wall-clock
     time, ``scenes`` the digests of the scenes the worker holds after the job.
@@ -468,7 +473,7 @@ class RefinementResult:
         try:
             f = data["failure"]
             status = data["status"]
-            if status not in ("refined", "failed", "timeout", "missing-scene"):
+            if status not in ("refined", "failed", "timeout", "missing-scene", "busy"):
                 raise WireFormatError(f"unknown refinement status {status!r}")
             return cls(
                 job_id=str(data["job_id"]),

@@ -10,11 +10,15 @@ Key expressions, under a namespace (default ``stamp``; :class:`Keys`):
 
 - ``stamp/jobs/<worker_id>``: the coordinator puts a :class:`~common.refinement.RefinementJob`
   (msgpack) for that worker; the worker subscribes;
-- ``stamp/results/<worker_id>``: the worker puts the
-  :class:`~common.refinement.RefinementResult`; the coordinator subscribes to
-  ``stamp/results/*``;
+- ``stamp/results/<coordinator_id>/<worker_id>``: the worker puts the
+  :class:`~common.refinement.RefinementResult` of a job of that coordinator (the job says which:
+  ``reply_to``); each coordinator subscribes to its own ``stamp/results/<coordinator_id>/*``, so
+  any number of coordinators can share workers (and a router) without hearing each other;
 - ``stamp/workers/<worker_id>``: the worker's liveliness token, alive as long as its session is
   (a killed worker's token goes at once, a hung one's after the lease, :data:`LEASE_MS`);
+- ``stamp/busy/<worker_id>/<coordinator_id>``: a liveliness token the worker holds while it runs
+  a job of that coordinator, so other coordinators do not send it one meanwhile (a job that
+  comes anyway is answered ``busy``, not run: a worker holds one job at a time);
 - ``stamp/info/<worker_id>``: a queryable answering with the worker's :class:`WorkerHello`.
 
 A worker declares its job subscriber and its info queryable *before* its liveliness token, so a
@@ -58,6 +62,10 @@ keep-alives come from zenoh's own threads, not from Python) a wide margin."""
 
 KEEP_ALIVE = 4
 """Keep-alive messages per lease (``transport/link/tx/keep_alive``): one every 750 ms."""
+
+MAX_ANSWER_BYTES = 16 * 1024 * 1024
+"""Largest answer a worker sends and a coordinator reads (a refined job is some hundred kB): a
+worker replaces a larger one by a ``worker error`` saying so."""
 
 HELLO_VERSION = 1
 """Version of the :class:`WorkerHello` wire form; a reader refuses any other."""
@@ -243,38 +251,58 @@ class Keys:
         check_namespace(self.namespace)
 
     def job(self, worker_id: str) -> str:
-        """Where the coordinator puts jobs for ``worker_id``."""
+        """Where coordinators put jobs for ``worker_id``."""
         return f"{self.namespace}/jobs/{worker_id}"
 
-    def result(self, worker_id: str) -> str:
-        """Where ``worker_id`` puts its results."""
-        return f"{self.namespace}/results/{worker_id}"
+    def result(self, coordinator_id: str, worker_id: str) -> str:
+        """Where ``worker_id`` puts its answers to the jobs of ``coordinator_id``."""
+        return f"{self.namespace}/results/{coordinator_id}/{worker_id}"
+
+    def results_for(self, coordinator_id: str) -> str:
+        """Every worker's answers to the jobs of ``coordinator_id``."""
+        return f"{self.namespace}/results/{coordinator_id}/*"
 
     def worker(self, worker_id: str) -> str:
         """The liveliness token of ``worker_id``."""
         return f"{self.namespace}/workers/{worker_id}"
+
+    def busy(self, worker_id: str, coordinator_id: str) -> str:
+        """The liveliness token ``worker_id`` holds while it runs a job of ``coordinator_id``."""
+        return f"{self.namespace}/busy/{worker_id}/{coordinator_id}"
 
     def info(self, worker_id: str) -> str:
         """The queryable answering with the :class:`WorkerHello` of ``worker_id``."""
         return f"{self.namespace}/info/{worker_id}"
 
     @property
-    def all_results(self) -> str:
-        return f"{self.namespace}/results/*"
-
-    @property
     def all_workers(self) -> str:
         return f"{self.namespace}/workers/*"
 
+    @property
+    def all_busy(self) -> str:
+        return f"{self.namespace}/busy/*/*"
+
     def worker_id_in(self, key_expr: object, kind: str) -> str | None:
-        """The worker id in a key expression of ``kind`` (``jobs``, ``results``, ``workers``,
-        ``info``) of this namespace, or ``None`` if ``key_expr`` is not one."""
+        """The worker id in a key expression of ``kind`` (``jobs``, ``workers``, ``info``) of
+        this namespace, or ``None`` if ``key_expr`` is not one."""
+        parts = self._chunks(key_expr, kind, 1)
+        return None if parts is None else parts[0]
+
+    def pair_in(self, key_expr: object, kind: str) -> tuple[str, str] | None:
+        """The two ids in a key expression of ``kind`` (``results``: coordinator and worker;
+        ``busy``: worker and coordinator), or ``None`` if ``key_expr`` is not one."""
+        parts = self._chunks(key_expr, kind, 2)
+        return None if parts is None else (parts[0], parts[1])
+
+    def _chunks(self, key_expr: object, kind: str, count: int) -> list[str] | None:
         prefix = f"{self.namespace}/{kind}/"
         key = str(key_expr)
         if not key.startswith(prefix):
             return None
-        worker_id = key[len(prefix):]
-        return worker_id if _CHUNK.fullmatch(worker_id) else None
+        parts = key[len(prefix):].split("/")
+        if len(parts) != count or not all(_CHUNK.fullmatch(p) for p in parts):
+            return None
+        return parts
 
 
 @dataclass(frozen=True)

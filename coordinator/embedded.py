@@ -80,4 +80,6 @@ def run_solve(instance: ProblemInstance, options: SolveOptions, *, workers: int,
             snap = problem.state.snapshot(len(pool.workers()))
         if progress is not None and snap is not None:
             progress.update(snap, final=True)
-        return problem.state.summary(len(pool.workers())), problem.state
+        summary = problem.state.summary(len(pool.workers()))
+        summary["jobs"]["foreign"] = scheduler.foreign  # another coordinator's answers heard
+        return summary, problem.state

@@ -107,6 +107,8 @@ class Scheduler:
         """Starts every job id, so jobs of schedulers sharing workers never collide."""
         self.dropped = 0
         """Answers and losses of jobs whose problem had ended (or warm-ups) that were dropped."""
+        self.foreign = 0
+        """Of those, answers to jobs this scheduler never sent (another coordinator's)."""
         self._problems: dict[str, Problem] = {}
         self._queued: list[Problem] = []
         self._active: list[Problem] = []
@@ -261,6 +263,8 @@ class Scheduler:
         problem = self._owner.get(job_id)
         if problem is None or problem.state.finished:
             self.dropped += 1
+            if not job_id.startswith(f"{self.token}/"):
+                self.foreign += 1
             return
         self._routed.setdefault(problem.id, []).append(event)
 

@@ -38,14 +38,22 @@ from __future__ import annotations
 
 import logging
 import queue
+import secrets
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Literal, Self
 
 import zenoh
 
 from common.refinement import PROTOCOL_VERSION, RefinementJob, RefinementResult, WireFormatError
-from common.transport import DEFAULT_NAMESPACE, Keys, WorkerHello, split_worker_id
+from common.transport import (
+    DEFAULT_NAMESPACE,
+    MAX_ANSWER_BYTES,
+    Keys,
+    WorkerHello,
+    check_worker_id,
+    split_worker_id,
+)
 from coordinator.events import JobDone, JobLost, PoolEvent, WorkerJoined, WorkerLeft
 
 __all__ = ["JobDone", "JobLost", "PoolEvent", "WorkerInfo", "WorkerJoined", "WorkerLeft",
@@ -58,9 +66,13 @@ DEFAULT_GRACE_S = 10.0
 pool declares it lost. Dead and stopped workers are found sooner, by their liveliness token."""
 INFO_TIMEOUT_S = 10.0
 """How long the pool waits for a worker's answer to its info query."""
+BUSY_BACKOFF_S = 1.0
+"""How long a worker that answered ``busy`` is not offered a job (unless its ``busy`` token
+for the other coordinator goes first)."""
 
 
-WorkerState = Literal["idle", "busy", "overdue"]
+
+WorkerState = Literal["idle", "busy", "overdue", "elsewhere"]
 
 
 @dataclass
@@ -69,7 +81,7 @@ class WorkerInfo:
 
     ``state``: ``idle`` (can take a job), ``busy`` (holds ``job_id``/``job_attempt`` since
     ``job_sent_at``), ``overdue`` (its last job was declared lost for want of an answer; it gets
-    no job until it answers). ``host``, ``pid``, ``refiners`` and ``protocol`` come from the
+    no job until it answers), ``elsewhere`` (it holds another coordinator's job). ``host``, ``pid``, ``refiners`` and ``protocol`` come from the
     worker's hello (``None`` until it has answered; ``host`` and ``pid`` are read from the id
     before that when it has the default form). ``jobs_done`` counts the results received from it
     (stale ones included), ``busy_s`` the seconds it has held jobs, ``scenes`` the digests of
@@ -111,10 +123,15 @@ class _Worker:
     overdue: tuple[str, int] | None = None  # (job_id, attempt) lost for want of an answer
     last_problem: str | None = None
     idle_since: float = field(default_factory=time.monotonic)
+    elsewhere: set[str] = field(default_factory=set)
+    """Other coordinators whose job it holds (their ``busy`` tokens)."""
+    refused_until: float = 0.0
+    """It answered ``busy``: not offered a job before this (monotonic) time."""
 
     @property
     def idle(self) -> bool:
-        return self.lease is None and self.overdue is None
+        return (self.lease is None and self.overdue is None and not self.elsewhere
+                and time.monotonic() >= self.refused_until)
 
     def end_lease(self) -> None:
         """Count the lease's time as busy and drop it."""
@@ -127,8 +144,9 @@ class WorkerPool:
     """Workers on ``session`` under ``namespace`` (see the module docstring).
 
     ``grace``: seconds beyond a job's ``budget.max_time`` before it counts as lost (read at each
-    :meth:`submit`, so it may be changed). The session stays the caller's: :meth:`close`
-    undeclares what the pool declared and leaves the session open.
+    :meth:`submit`, so it may be changed). ``coordinator_id`` (default: a fresh random one)
+    names this pool to workers: its jobs are answered on its own result key. The session stays
+    the caller's: :meth:`close` undeclares what the pool declared and leaves the session open.
     """
 
     def __init__(
@@ -137,9 +155,11 @@ class WorkerPool:
         namespace: str = DEFAULT_NAMESPACE,
         *,
         grace: float = DEFAULT_GRACE_S,
+        coordinator_id: str | None = None,
     ) -> None:
         self._session = session
         self._keys = Keys(namespace)
+        self.coordinator_id = check_worker_id(coordinator_id or f"c{secrets.token_hex(4)}")
         self.grace = grace
         self._inbox: queue.SimpleQueue[tuple] = queue.SimpleQueue()
         self._workers: dict[str, _Worker] = {}
@@ -148,12 +168,17 @@ class WorkerPool:
         self._closed = False
         inbox = self._inbox  # the callbacks hold the queue only, never the pool
         self._results = session.declare_subscriber(
-            self._keys.all_results,
+            self._keys.results_for(self.coordinator_id),
             lambda sample: inbox.put(("result", str(sample.key_expr), sample.payload.to_bytes())),
         )
         self._liveliness = session.liveliness().declare_subscriber(
             self._keys.all_workers,
             lambda sample: inbox.put(("live", str(sample.key_expr), sample.kind)),
+            history=True,
+        )
+        self._busy = session.liveliness().declare_subscriber(
+            self._keys.all_busy,
+            lambda sample: inbox.put(("busy", str(sample.key_expr), sample.kind)),
             history=True,
         )
 
@@ -197,6 +222,8 @@ class WorkerPool:
         return target
 
     def _send(self, worker_id: str, job: RefinementJob) -> None:
+        """Put ``job`` on the worker's job key, answerable to this pool."""
+        job = replace(job, reply_to=self.coordinator_id)
         self._session.put(self._keys.job(worker_id), job.to_msgpack(),
                           congestion_control=zenoh.CongestionControl.BLOCK)
 
@@ -244,7 +271,7 @@ class WorkerPool:
         if self._closed:
             return
         self._closed = True
-        for declared in (self._results, self._liveliness):
+        for declared in (self._results, self._liveliness, self._busy):
             try:
                 declared.undeclare()
             except zenoh.ZError as exc:  # the session was closed first: nothing left to undo
@@ -274,6 +301,8 @@ class WorkerPool:
         kind = item[0]
         if kind == "wake":
             self._woken = True
+        elif kind == "busy":
+            self._on_busy(item[1], item[2])
         elif kind == "live":
             self._on_liveliness(item[1], item[2])
         elif kind == "result":
@@ -306,6 +335,23 @@ class WorkerPool:
         self._pending.append(WorkerLeft(worker_id))
         log.info("worker %s left", worker_id)
 
+    def _on_busy(self, key: str, sample_kind: zenoh.SampleKind) -> None:
+        """A worker began or ended a job of some coordinator: one of another coordinator makes
+        it unavailable here until it ends."""
+        pair = self._keys.pair_in(key, "busy")
+        if pair is None:
+            return
+        worker_id, coordinator = pair
+        worker = self._workers.get(worker_id)
+        if worker is None or coordinator == self.coordinator_id:
+            return
+        if sample_kind == zenoh.SampleKind.PUT:
+            worker.elsewhere.add(coordinator)
+        else:
+            worker.elsewhere.discard(coordinator)
+            worker.refused_until = 0.0
+        _set_idle_state(worker)
+
     def _ask_info(self, worker_id: str) -> None:
         inbox = self._inbox
 
@@ -336,9 +382,13 @@ class WorkerPool:
                         worker_id, hello.protocol, PROTOCOL_VERSION)
 
     def _on_result(self, key: str, payload: bytes) -> None:
-        worker_id = self._keys.worker_id_in(key, "results")
-        if worker_id is None:
-            log.warning("dropped a result on %s (not a worker's result key)", key)
+        pair = self._keys.pair_in(key, "results")
+        if pair is None or pair[0] != self.coordinator_id:
+            log.warning("dropped a result on %s (not a result key of this coordinator)", key)
+            return
+        worker_id = pair[1]
+        if len(payload) > MAX_ANSWER_BYTES:
+            self._refuse_large(worker_id, len(payload))
             return
         try:
             result = RefinementResult.from_msgpack(payload)
@@ -360,6 +410,14 @@ class WorkerPool:
                          result.job_id)
                 self._send(worker_id, lease.job)
                 return
+            if current and result.status == "busy":
+                # Another coordinator's job came first: this one goes back, the worker waits.
+                worker.end_lease()
+                worker.refused_until = time.monotonic() + BUSY_BACKOFF_S
+                _set_idle_state(worker)
+                self._pending.append(JobLost(worker_id, lease.job, "the worker was busy with "
+                                                                   "another coordinator's job"))
+                return
             worker.info.jobs_done += 1
             worker.info.last_result_at = time.time()
             if current:
@@ -373,6 +431,19 @@ class WorkerPool:
         if stale:
             log.info("stale result for job %s (attempt %d) from %s", *answer, worker_id)
         self._pending.append(JobDone(worker_id, result, stale))
+
+    def _refuse_large(self, worker_id: str, size: int) -> None:
+        """An answer over :data:`MAX_ANSWER_BYTES`: not read; the job it answers is lost."""
+        log.warning("dropped an answer of %d bytes from %s (the limit is %d)", size, worker_id,
+                    MAX_ANSWER_BYTES)
+        worker = self._workers.get(worker_id)
+        if worker is None or worker.lease is None:
+            return
+        job = worker.lease.job
+        worker.end_lease()
+        _set_idle_state(worker)
+        self._pending.append(JobLost(worker_id, job, f"its answer was {size} bytes, over the "
+                                                     f"limit of {MAX_ANSWER_BYTES}"))
 
     def _expire(self) -> None:
         now = time.monotonic()
@@ -399,4 +470,5 @@ def _set_idle_state(worker: _Worker) -> None:
     info = worker.info
     if worker.lease is None:
         info.job_id = info.job_attempt = info.job_sent_at = None
-        info.state = "idle" if worker.overdue is None else "overdue"
+        info.state = ("overdue" if worker.overdue is not None else
+                      "elsewhere" if worker.elsewhere else "idle")

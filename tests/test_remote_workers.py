@@ -74,3 +74,32 @@ def test_all_interfaces_listen_means_loopback_for_local_workers():
 
     assert local_endpoint("tcp/0.0.0.0:7447") == "tcp/127.0.0.1:7447"
     assert local_endpoint("tcp/10.1.2.3:7000") == "tcp/10.1.2.3:7000"
+
+
+@pytest.mark.slow
+def test_two_coordinators_share_one_router_and_its_workers_without_crossing():
+    """Two solves behind one router, two workers for both: each coordinator hears only the
+    answers to its own jobs (its own result key), and a worker holds one job at a time."""
+    router_endpoint = free_tcp_endpoint()
+    with zenoh.open(session_config(listen=[router_endpoint], mode="router")):
+        solves = [subprocess.Popen(
+            [*STAMP, "solve", "cluttered_table", "--problem", "clear-delicate-4", "--seed", str(s),
+             "--workers", "0", "--connect", router_endpoint, "--time-limit", "120", "--json",
+             "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for s in (1, 2)]
+        workers = [subprocess.Popen([*STAMP, "worker", "--connect", router_endpoint],
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                   for _ in range(2)]
+        try:
+            results = [solve.communicate(timeout=180) for solve in solves]
+        finally:
+            for worker in workers:
+                worker.send_signal(signal.SIGTERM)
+                worker.communicate(timeout=30)
+    for solve, (out, err) in zip(solves, results):
+        assert solve.returncode == 0, err
+        report = json.loads(out.strip().splitlines()[-1])
+        assert report["status"] == "solved" and report["coverage"] == pytest.approx(1.0)
+        assert report["jobs"]["foreign"] == 0, report["jobs"]  # no answer of the other's
+        assert report["jobs"]["stale"] == 0, report["jobs"]
+        assert "unusable answer" not in err
+        assert report["workers"] == 2

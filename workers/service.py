@@ -9,8 +9,11 @@
    the session reconnects by itself if the coordinator restarts;
 3. declares a subscriber on its job key, a queryable on its info key, then its liveliness token
    (see :mod:`common.transport` for the keys);
-4. loops: takes the next job, runs :func:`workers.refine_path.refine_path` with its
-   :class:`~workers.world_cache.WorldCache`, puts the result on its result key.
+4. loops: takes the next job, holds a ``busy`` liveliness token naming the job's coordinator
+   while it runs :func:`workers.refine_path.refine_path` with its
+   :class:`~workers.world_cache.WorldCache`, and puts the result on that coordinator's result
+   key (``reply_to``). A worker holds one job at a time, whichever coordinator sent it: a job
+   that comes while it holds one is answered ``busy`` at once and not run.
 
 Threads. OMPL's ``solve()`` and PyBullet hold the GIL, so no Python code runs in zenoh's
 threads here: jobs and info queries arrive in zenoh FIFO channels, and two small reader threads
@@ -24,7 +27,8 @@ reason starting ``worker error:`` (the traceback is logged at WARNING); a payloa
 readable job id is logged and dropped. After an unexpected refiner exception the cached worlds are
 released, so the next job starts from a freshly built world. A job naming a scene this worker
 does not hold, without carrying it, is answered ``missing-scene`` (the coordinator sends it again
-with the scene). Every answer lists the scenes the worker holds.
+with the scene). Every answer lists the scenes the worker holds; one larger than
+:data:`MAX_ANSWER_BYTES` is replaced by a ``worker error`` that says so.
 
 Stopping: SIGTERM or SIGINT (when :func:`run_worker` runs in the main thread), the ``stop`` event,
 or the ``parent_pid`` process going away. The job in progress is abandoned (the coordinator sees
@@ -45,7 +49,8 @@ import socket
 import threading
 import time
 import traceback
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import msgpack
 import zenoh
@@ -59,6 +64,7 @@ from common.refinement import (
 )
 from common.transport import (
     DEFAULT_NAMESPACE,
+    MAX_ANSWER_BYTES,
     Keys,
     WorkerHello,
     check_worker_id,
@@ -95,16 +101,38 @@ def error_result(job_id: str, attempt: int, reason: str, time_s: float = 0.0,
     )
 
 
-def _job_identity(payload: bytes) -> tuple[str, int] | None:
-    """``(job_id, attempt)`` read from a payload that is not a valid job, if it has them."""
+@dataclass(frozen=True)
+class JobIdentity:
+    """Who a job payload is from and how to answer it, read even from a payload that is not a
+    valid job."""
+
+    job_id: str
+    attempt: int
+    reply_to: str
+
+
+def job_identity(payload: bytes) -> JobIdentity | None:
+    """The job id, attempt and coordinator of a job payload (``reply_to`` empty when it has no
+    usable one); ``None`` when it has no job id."""
     try:
         data = msgpack.unpackb(payload, raw=False, strict_map_key=False)
     except Exception:  # noqa: BLE001 - a payload that does not unpack has no identity
         return None
     if not (isinstance(data, dict) and isinstance(data.get("job_id"), str)):
         return None
+    reply_to = data.get("reply_to")
+    if not isinstance(reply_to, str) or not _valid_id(reply_to):
+        reply_to = ""
     attempt = data.get("attempt", 0)
-    return data["job_id"], attempt if isinstance(attempt, int) else 0
+    return JobIdentity(data["job_id"], attempt if isinstance(attempt, int) else 0, reply_to)
+
+
+def _valid_id(text: str) -> bool:
+    try:
+        check_worker_id(text)
+    except ValueError:
+        return False
+    return True
 
 
 def handle_job(payload: bytes, world_cache: WorldCache) -> RefinementResult | None:
@@ -114,12 +142,13 @@ def handle_job(payload: bytes, world_cache: WorldCache) -> RefinementResult | No
     try:
         job = RefinementJob.from_msgpack(payload)
     except WireFormatError as exc:
-        identity = _job_identity(payload)
+        identity = job_identity(payload)
         if identity is None:
             log.warning("dropped a job payload that is not a refinement job: %s", exc)
             return None
-        log.warning("job %s (attempt %d): unreadable: %s", *identity, exc)
-        return error_result(*identity, f"unreadable job: {exc}")
+        log.warning("job %s (attempt %d): unreadable: %s", identity.job_id, identity.attempt,
+                    exc)
+        return error_result(identity.job_id, identity.attempt, f"unreadable job: {exc}")
     try:
         return refine_path(job, world_cache)
     except MissingScene as exc:
@@ -166,11 +195,24 @@ def warm_up() -> tuple[str, ...]:
     return tuple(loaded)
 
 
-def _read_jobs(jobs: zenoh.Subscriber, inbox: queue.Queue[bytes | None]) -> None:
-    """Reader thread: job payloads from the zenoh channel into ``inbox``, until undeclared."""
+def _read_jobs(jobs: zenoh.Subscriber, inbox: queue.Queue[tuple[JobIdentity, bytes] | None],
+               holding: threading.Event,
+               refuse: Callable[[JobIdentity], None]) -> None:
+    """Reader thread: job payloads from the zenoh channel into ``inbox`` with their identity,
+    until undeclared. A payload with no one to answer is dropped; a job that comes while one is
+    held (``holding``: taken and not answered yet) is refused."""
     try:
         for sample in jobs:
-            inbox.put(sample.payload.to_bytes())
+            payload = sample.payload.to_bytes()
+            identity = job_identity(payload)
+            if identity is None or not identity.reply_to:
+                log.warning("dropped a job payload without a readable id or coordinator")
+                continue
+            if holding.is_set():
+                refuse(identity)
+                continue
+            holding.set()
+            inbox.put((identity, payload))
     except Exception as exc:  # noqa: BLE001 - the channel closed with the session
         log.debug("job reader ends: %s", exc)
     inbox.put(None)
@@ -283,11 +325,30 @@ def run_worker(
 def _serve(session: zenoh.Session, keys: Keys, worker_id: str, hello: bytes, cache: WorldCache,
            stop: threading.Event, busy: threading.Event, parent_pid: int | None) -> None:
     """The worker's declarations and main loop, on an open session."""
-    inbox: queue.Queue[bytes | None] = queue.Queue()
+    inbox: queue.Queue[tuple[JobIdentity, bytes] | None] = queue.Queue()
+    holding = threading.Event()
+
+    def answer(identity: JobIdentity, result: RefinementResult) -> None:
+        data = result.to_msgpack()
+        if len(data) > MAX_ANSWER_BYTES:
+            log.warning("job %s: the answer is %d bytes, over the limit", result.job_id, len(data))
+            data = error_result(result.job_id, result.attempt,
+                                f"the answer is {len(data)} bytes, over the limit of "
+                                f"{MAX_ANSWER_BYTES}", result.time_s, result.scenes).to_msgpack()
+        session.put(keys.result(identity.reply_to, worker_id), data,
+                    congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def refuse(identity: JobIdentity) -> None:
+        log.info("job %s of %s refused: this worker holds another job", identity.job_id,
+                 identity.reply_to)
+        answer(identity, RefinementResult(identity.job_id, identity.attempt, "busy", (),
+                                          RefinementFailure(None, (), "the worker was busy")))
+
     jobs = session.declare_subscriber(keys.job(worker_id), zenoh.handlers.FifoChannel(64))
     info = session.declare_queryable(keys.info(worker_id), zenoh.handlers.FifoChannel(16))
     readers = [
-        threading.Thread(target=_read_jobs, args=(jobs, inbox), name="jobs", daemon=True),
+        threading.Thread(target=_read_jobs, args=(jobs, inbox, holding, refuse), name="jobs",
+                         daemon=True),
         threading.Thread(target=_answer_info, args=(info, keys.info(worker_id), hello),
                          name="info", daemon=True),
     ]
@@ -295,26 +356,31 @@ def _serve(session: zenoh.Session, keys: Keys, worker_id: str, hello: bytes, cac
         reader.start()
     token = session.liveliness().declare_token(keys.worker(worker_id))
     log.info("worker %s: serving %s", worker_id, keys.job(worker_id))
-    result_key = keys.result(worker_id)
     try:
         while not stop.is_set():
             if _parent_gone(parent_pid):
                 log.info("worker %s: parent process %d is gone, stopping", worker_id, parent_pid)
                 break
             try:
-                payload = inbox.get(timeout=POLL_S)
+                taken = inbox.get(timeout=POLL_S)
             except queue.Empty:
                 continue
-            if payload is None:  # the channel closed under us
+            if taken is None:  # the channel closed under us
                 break
+            identity, payload = taken
+            # Other coordinators see this token and send this worker nothing meanwhile.
+            held = session.liveliness().declare_token(keys.busy(worker_id, identity.reply_to))
             busy.set()
             try:
                 result = handle_job(payload, cache)
             finally:
                 busy.clear()
-            if result is not None:
-                session.put(result_key, result.to_msgpack(),
-                            congestion_control=zenoh.CongestionControl.BLOCK)
+            try:
+                if result is not None:
+                    answer(identity, result)
+            finally:
+                held.undeclare()
+                holding.clear()
     except _Abandon:
         log.info("worker %s: abandoned the job in progress", worker_id)
     finally:

@@ -88,7 +88,8 @@ class WorkerPublic(BaseModel):
     worker_id: str
     host: str | None
     pid: int | None
-    state: Literal["idle", "busy", "overdue"]
+    state: Literal["idle", "busy", "overdue", "elsewhere"] = Field(
+        description="elsewhere: it holds another coordinator's job")
     problem: str | None = Field(description="the problem whose job it holds")
     job_id: str | None
     jobs_done: int

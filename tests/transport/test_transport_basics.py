@@ -46,11 +46,16 @@ def test_free_tcp_endpoint_names_loopback_and_a_port():
 def test_keys_live_under_the_namespace_and_give_the_worker_id_back():
     keys = Keys("lab/stamp")
     assert keys.job("w1") == "lab/stamp/jobs/w1"
-    assert keys.result("w1") == "lab/stamp/results/w1"
+    assert keys.result("c1", "w1") == "lab/stamp/results/c1/w1"
+    assert keys.results_for("c1") == "lab/stamp/results/c1/*"
     assert keys.worker("w1") == "lab/stamp/workers/w1"
-    assert keys.worker_id_in("lab/stamp/results/w1", "results") == "w1"
-    assert keys.worker_id_in("stamp/results/w1", "results") is None
-    assert keys.worker_id_in("lab/stamp/results/a/b", "results") is None
+    assert keys.busy("w1", "c1") == "lab/stamp/busy/w1/c1"
+    assert keys.worker_id_in("lab/stamp/workers/w1", "workers") == "w1"
+    assert keys.worker_id_in("stamp/workers/w1", "workers") is None
+    assert keys.worker_id_in("lab/stamp/workers/a/b", "workers") is None
+    assert keys.pair_in("lab/stamp/results/c1/w1", "results") == ("c1", "w1")
+    assert keys.pair_in("lab/stamp/results/w1", "results") is None
+    assert keys.pair_in("lab/stamp/busy/w1/c*", "busy") is None
     with pytest.raises(ValueError):
         Keys("stamp/*")
 

@@ -19,7 +19,7 @@ import pytest
 from common.refinement import PROTOCOL_VERSION, Budget
 from common.transport import LEASE_MS, Keys, free_tcp_endpoint
 from coordinator.local_workers import LocalWorkers
-from coordinator.worker_pool import JobLost, WorkerJoined, WorkerLeft
+from coordinator.worker_pool import JobDone, JobLost, WorkerJoined, WorkerLeft
 from tests.transport.conftest import example_job
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -78,8 +78,11 @@ def test_undecodable_job_payloads_do_not_stop_a_worker(cluster):
     worker_id = cluster.worker_ids[1]
     jobs_key = Keys().job(worker_id)
     cluster.session.put(jobs_key, b"\xc1 not msgpack")  # no job id: dropped
-    wrong = example_job("old-protocol").to_plain() | {"v": 99}
-    cluster.session.put(jobs_key, msgpack.packb(wrong))  # a job id: answered
+    nowhere = example_job("no-reply-to").to_plain()  # reply_to "": no one to answer
+    cluster.session.put(jobs_key, msgpack.packb(nowhere))
+    wrong = example_job("old-protocol", reply_to=cluster.pool.coordinator_id).to_plain() | {
+        "v": 99}
+    cluster.session.put(jobs_key, msgpack.packb(wrong))  # an id and a coordinator: answered
     answer = cluster.events.done("old-protocol")["old-protocol"]
     assert answer.stale  # the pool never sent it
     assert answer.result.status == "failed"
@@ -102,7 +105,7 @@ def test_submit_returns_none_when_every_worker_is_busy(cluster):
 
 
 def test_results_that_do_not_decode_are_dropped(cluster, caplog):
-    results_key = Keys().result(cluster.worker_ids[0])
+    results_key = Keys().result(cluster.pool.coordinator_id, cluster.worker_ids[0])
     wrong = {"v": 99, "kind": "refinement-result", "job_id": "x", "attempt": 0}
     with caplog.at_level(logging.WARNING, logger="coordinator.worker_pool"):
         cluster.session.put(results_key, msgpack.packb(wrong))
@@ -265,3 +268,70 @@ def test_a_worker_holding_the_scene_gets_jobs_naming_it_and_one_lacking_it_gets_
     carried = [(w, m["job_id"], m["scene"] is not None) for w, m in seen]
     assert carried == [(first, "scene-1", True), (first, "scene-2", False),
                        (second, "scene-3", False), (second, "scene-3", True)]
+
+
+def _slow_job(job_id: str, seconds: float):
+    """A pick of a can boxed in by six others: every grasp fails, so the job runs until its
+    time budget is spent."""
+    import math
+
+    from common.pick_place import outcomes, pick_place_scene, start_state
+    from common.refinement import ActionRef, PathStep, RefinementJob
+
+    ring = [(f"ring{k}", 0.55 + 0.07 * math.cos(k * math.pi / 3),
+             0.25 + 0.07 * math.sin(k * math.pi / 3)) for k in range(6)]
+    problem = pick_place_scene([("red", 0.55, 0.25), *ring])
+    pick = ActionRef("pick", ("red", "grasp_red", "traj_red"))
+    return RefinementJob(job_id, "boxed-in", "pick_place", problem.scene,
+                         start_state(problem.scene),
+                         (PathStep(pick, "ok", outcomes(pick, problem.params)),),
+                         budget=Budget(samples_per_action=10**6, max_time=seconds),
+                         params=problem.params.to_plain())
+
+
+def test_a_worker_holds_one_job_and_another_coordinator_waits_until_it_is_done(cluster):
+    from coordinator.worker_pool import WorkerPool
+    from tests.transport.conftest import EventStream
+
+    worker_id = cluster.worker_ids[0]
+    with WorkerPool(cluster.session) as other:
+        assert other.coordinator_id != cluster.pool.coordinator_id
+        theirs = EventStream(other)
+        deadline = time.monotonic() + 10
+        while worker_id not in other.idle_workers():
+            assert time.monotonic() < deadline, "the second coordinator never saw the worker"
+            theirs.pump(0.05)
+        slow = _slow_job("slow-1", 1.5)
+        assert cluster.pool.submit(slow, worker_id=worker_id) == worker_id
+        # Sent on the same link right after: it reaches the worker while it holds slow-1.
+        second = example_job("second-coordinator")
+        assert other.submit(second, worker_id=worker_id) == worker_id
+        refused = theirs.wait_for(lambda e: isinstance(e, JobLost) and e.job == second)
+        assert refused.reason == "the worker was busy with another coordinator's job"
+        # Then its busy token tells the second coordinator to keep off until the job is done.
+        while next(i for i in other.workers() if i.worker_id == worker_id).state != "elsewhere":
+            assert time.monotonic() < deadline
+            theirs.pump(0.05)
+        assert worker_id not in other.idle_workers()
+        assert other.submit(example_job("not-yet"), worker_id=worker_id) is None
+        done = cluster.events.done("slow-1")["slow-1"]
+        assert done.result.status == "timeout" and not done.stale
+        while worker_id not in other.idle_workers():
+            assert time.monotonic() < deadline + 10
+            theirs.pump(0.05)
+        assert other.submit(example_job("now"), worker_id=worker_id) == worker_id
+        assert theirs.done("now")["now"].result.status == "refined"
+        # Neither heard the other's answers.
+        assert not [e for e in theirs.history if isinstance(e, JobDone) and e.stale]
+
+
+def test_an_answer_over_the_size_limit_is_not_read_and_its_job_is_lost(cluster, monkeypatch):
+    import coordinator.worker_pool as pool_module
+
+    monkeypatch.setattr(pool_module, "MAX_ANSWER_BYTES", 1000)  # a refined example is larger
+    worker_id = cluster.worker_ids[1]
+    job = example_job("too-big")
+    assert cluster.pool.submit(job, worker_id=worker_id) == worker_id
+    lost = cluster.events.wait_for(lambda e: isinstance(e, JobLost) and e.job == job)
+    assert lost.reason.startswith("its answer was ") and "over the limit of 1000" in lost.reason
+    assert worker_id in cluster.pool.idle_workers()
