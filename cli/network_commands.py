@@ -46,17 +46,22 @@ def add_network_commands(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_worker(args: argparse.Namespace) -> int:
-    from workers.ompl_support import silence_exit_leak_report
+    from workers.executor import Executor
+
+    # The executor child first, while this process has no thread and no zenoh: a fork is
+    # safe, and it imports the simulator while this one opens its session.
+    executor = Executor()
+    executor.start(fork=True)
     from workers.service import check_options, run_worker
 
-    silence_exit_leak_report()
     try:
         check_options(args.connect, args.namespace, args.worker_id)
     except ValueError as exc:
+        executor.close()
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     return run_worker(args.connect, namespace=args.namespace, worker_id=args.worker_id,
-                      parent_pid=args.parent_pid)
+                      parent_pid=args.parent_pid, executor=executor)
 
 
 def _cmd_router(args: argparse.Namespace) -> int:

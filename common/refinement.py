@@ -416,7 +416,7 @@ class RefinementFailure:
     reason: str = ""
 
 
-Status = Literal["refined", "failed", "timeout", "missing-scene", "busy"]
+Status = Literal["refined", "failed", "timeout", "missing-scene", "busy", "crashed"]
 
 
 @dataclass(frozen=True)
@@ -429,7 +429,9 @@ class RefinementResult:
       ``failure.depth`` (so ``len(concretizations) == failure.depth`` when the depth is known);
     - ``missing-scene``: the job named a scene by digest that the worker does not hold (it was
       not run; send it again with its scene);
-    - ``busy``: the worker holds another job (of this or another coordinator); it was not run.
+    - ``busy``: the worker holds another job (of this or another coordinator); it was not run;
+    - ``crashed``: the refinement killed the worker's executor (a segfault, an abort); the
+      worker goes on with a fresh one (``workers.executor``).
 
     ``samples_per_depth`` counts the candidates drawn at each step, ``time_s`` the wall-clock
     time, ``scenes`` the digests of the scenes the worker holds after the job.
@@ -473,7 +475,8 @@ class RefinementResult:
         try:
             f = data["failure"]
             status = data["status"]
-            if status not in ("refined", "failed", "timeout", "missing-scene", "busy"):
+            if status not in ("refined", "failed", "timeout", "missing-scene", "busy",
+                              "crashed"):
                 raise WireFormatError(f"unknown refinement status {status!r}")
             return cls(
                 job_id=str(data["job_id"]),

@@ -9,6 +9,8 @@ is linear in the refined actions, never in the number of RTL paths. A node is
   the plan unrolled (``coordinator.plan_eval``), not stored;
 - ``replanning``: failure facts were added to its abstract state and the solver is replanning
   from it;
+- ``failed``: given up on: its refinement crashed workers too often (a poison job); below it
+  the plan still counts towards the goal probability, never towards coverage;
 - a leaf: ``goal``, ``dead_end`` (the plan has no action: the goal is out of reach) or
   ``cutoff`` (the horizon or the depth bound ran out).
 
@@ -36,7 +38,7 @@ from common.concrete_state import ConcreteState
 from common.outcome_match import MatchedOutcome
 from common.refinement import ActionConcretization
 
-NodeKind = Literal["refined", "frontier", "replanning", "goal", "dead_end", "cutoff"]
+NodeKind = Literal["refined", "frontier", "replanning", "failed", "goal", "dead_end", "cutoff"]
 LEAF_KINDS = ("goal", "dead_end", "cutoff")
 
 
@@ -71,6 +73,10 @@ class DagNode:
     estimate: tuple[float, int] | None = None
     """While replanning after new facts: the goal probability and path count the node had
     before them (what the snapshot shows until the new plan is grafted)."""
+    crashed_on: list[str] = field(default_factory=list)
+    """The workers whose executor a refinement from here crashed, once per crash."""
+    reason: str | None = None
+    """Why a ``failed`` node was given up on."""
 
 
 ArrivalKey = tuple[int, str, int, int | None]

@@ -14,7 +14,7 @@ from common.policy_file import PolicyEdge, PolicyFile, PolicyNode, PolicyOutcome
 from coordinator.solve_state import SolveState
 
 LEAF_OF_KIND = {"goal": "goal", "dead_end": "dead_end", "cutoff": "cutoff",
-                "frontier": "open", "replanning": "open"}
+                "frontier": "open", "replanning": "open", "failed": "open"}
 
 
 def policy_file(solve: SolveState) -> PolicyFile:

@@ -55,7 +55,8 @@ class Dispatcher(Protocol):
     """What the scheduler needs from the worker side (``coordinator.worker_pool.WorkerPool``);
     ``wake()``, when the dispatcher has it, makes a waiting ``events`` return at once."""
 
-    def submit(self, job: RefinementJob, *, worker_id: str | None = None) -> str | None: ...
+    def submit(self, job: RefinementJob, *, worker_id: str | None = None,
+               avoid: Sequence[str] = ()) -> str | None: ...
 
     def events(self, timeout: float) -> list[Any]: ...
 
@@ -282,7 +283,7 @@ class Scheduler:
 
     def _send(self, problem: Problem, jobs: Sequence[RefinementJob]) -> None:
         for index, job in enumerate(jobs):
-            worker = self.dispatcher.submit(job)
+            worker = self.dispatcher.submit(job, avoid=problem.state.avoid(job))
             if worker is None:
                 for unsent in jobs[index:]:
                     problem.state.release(unsent)

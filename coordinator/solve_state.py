@@ -60,6 +60,10 @@ from coordinator.solve_types import (
 
 log = logging.getLogger(__name__)
 
+MAX_CRASHES = 3
+"""Refinements from one node that may crash a worker's executor before the node is given up
+on (``failed``): a poison job is tried on up to three workers, not forever."""
+
 
 class SolveState:
     """One problem's solve (see the module docstring). ``job_prefix`` starts every job id, so
@@ -456,6 +460,9 @@ class SolveState:
         del self.leases[result.job_id]
         self.stats.jobs_done += 1
         lease.node.lease = None
+        if result.status == "crashed":
+            self._crashed(lease.node, event.worker_id, result)
+            return
         assert self.dag is not None and self.model is not None
         merged = merge_result(self.dag, self.model, lease, result, self._classify)
         self.stats.refined_actions += merged.refined_actions
@@ -468,6 +475,28 @@ class SolveState:
             merged.failed_try.failures += 1
         if merged.facts_at is not None:
             self._learn(result, *merged.facts_at)
+
+    def _crashed(self, node: DagNode, worker_id: str, result: Any) -> None:
+        """A refinement from ``node`` crashed a worker's executor: count it against the node,
+        and give the node up after :data:`MAX_CRASHES` (the rest of the solve goes on)."""
+        self.stats.jobs_failed += 1
+        self.stats.crashes += 1
+        node.failures += 1
+        node.crashed_on.append(worker_id)
+        reason = result.failure.reason if result.failure is not None else "crashed"
+        log.warning("job %s crashed worker %s's executor (%d of %d for node %d): %s",
+                    result.job_id, worker_id, len(node.crashed_on), MAX_CRASHES, node.id, reason)
+        if len(node.crashed_on) >= MAX_CRASHES:
+            node.kind = "failed"
+            node.reason = (f"its refinement crashed workers {MAX_CRASHES} times "
+                           f"({', '.join(node.crashed_on)}); the last: {reason}")
+            self.stats.failed_nodes.append({"node": node.id, "reason": node.reason})
+
+    def avoid(self, job: RefinementJob) -> tuple[str, ...]:
+        """Workers a job should go to only if no other is idle: those a refinement from its
+        node crashed on."""
+        lease = self.leases.get(job.job_id)
+        return () if lease is None else tuple(lease.node.crashed_on)
 
     def _learn(self, result: Any, node: DagNode, facts: tuple[str, ...]) -> None:
         """Add failure facts to ``node`` and replan there (now, or when nothing else can be
@@ -521,6 +550,8 @@ class SolveState:
             "replans": s.replans,
             "explorations": s.explorations,
             "facts_learned": list(s.facts_learned),
+            "crashes": s.crashes,
+            "failed_nodes": list(s.failed_nodes),
             "workers": snap.workers,
             "worker_time_s": round(s.worker_time_s, 4),
             "time_s": round(snap.elapsed, 4),

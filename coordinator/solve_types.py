@@ -111,4 +111,7 @@ class SolveStats:
     explorations: int = 0
     refined_actions: int = 0
     worker_time_s: float = 0.0
+    crashes: int = 0
     facts_learned: list[str] = field(default_factory=list)
+    failed_nodes: list[dict[str, Any]] = field(default_factory=list)
+    """The nodes given up on after crashes: ``{"node": id, "reason": ...}``."""

@@ -40,12 +40,18 @@ import logging
 import queue
 import secrets
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from typing import Literal, Self
 
 import zenoh
 
-from common.refinement import PROTOCOL_VERSION, RefinementJob, RefinementResult, WireFormatError
+from common.refinement import (
+    PROTOCOL_VERSION,
+    RefinementJob,
+    RefinementResult,
+    WireFormatError,
+)
 from common.transport import (
     DEFAULT_NAMESPACE,
     MAX_ANSWER_BYTES,
@@ -184,12 +190,15 @@ class WorkerPool:
 
     # -- the caller's API -------------------------------------------------------------------
 
-    def submit(self, job: RefinementJob, *, worker_id: str | None = None) -> str | None:
+    def submit(self, job: RefinementJob, *, worker_id: str | None = None,
+               avoid: Sequence[str] = ()) -> str | None:
         """Send ``job`` to an idle worker and return its id, or ``None`` if none is idle.
 
-        With ``worker_id``, only that worker is considered. Otherwise the pool prefers a worker
-        that holds the job's scene (it is sent without it), then one that last ran the same
-        problem, then the one idle the longest. A
+        With ``worker_id``, only that worker is considered. Workers in ``avoid`` (ones the job's
+        node crashed) are not considered while the pool knows another (idle or not: the job
+        then waits for it). Then the pool prefers a worker that holds the job's scene (it is
+        sent without it), then one that last ran the same problem, then the one idle the
+        longest. A
         worker whose hello says it speaks another job protocol is never chosen; the refiner
         libraries in a hello (:attr:`WorkerInfo.refiners`) are information only: a worker given a
         job it cannot load answers with a ``worker error`` result. ``ValueError`` if
@@ -204,6 +213,9 @@ class WorkerPool:
         candidates = [w for w in self._workers.values() if w.idle and _speaks_our_protocol(w.info)]
         if worker_id is not None:
             candidates = [w for w in candidates if w.info.worker_id == worker_id]
+        elif avoid and any(w.info.worker_id not in avoid and _speaks_our_protocol(w.info)
+                           for w in self._workers.values()):
+            candidates = [w for w in candidates if w.info.worker_id not in avoid]
         if not candidates:
             return None
         digest = job.scene_digest

@@ -162,7 +162,8 @@ def test_a_domain_s_abstract_side_needs_neither_simulator_nor_workers(domain):
 
 def test_what_a_worker_process_loads_reaches_no_web_stack():
     loaded = module_level_closure("workers.service")
-    assert "workers.refine_path" in loaded  # the closure is followed
+    assert "workers.executor" in loaded  # the closure is followed
+    loaded |= module_level_closure("workers.refine_path")  # what the executor child runs
     assert not loaded & WEB, sorted(loaded & WEB)
     assert not {m for m in loaded if top(m) in ("coordinator", "cli")}
 

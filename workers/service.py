@@ -48,20 +48,11 @@ import signal
 import socket
 import threading
 import time
-import traceback
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 
-import msgpack
 import zenoh
 
-from common.refinement import (
-    PROTOCOL_VERSION,
-    RefinementFailure,
-    RefinementJob,
-    RefinementResult,
-    WireFormatError,
-)
+from common.refinement import PROTOCOL_VERSION, RefinementFailure, RefinementResult
 from common.transport import (
     DEFAULT_NAMESPACE,
     MAX_ANSWER_BYTES,
@@ -71,9 +62,7 @@ from common.transport import (
     new_worker_id,
     session_config,
 )
-from workers.quiet_import import import_pybullet
-from workers.refine_path import JobError, refine_path
-from workers.world_cache import MissingScene, UnknownDomainError, WorldCache, known_refiners
+from workers.executor import Executor, JobIdentity, error_result, job_identity
 
 log = logging.getLogger(__name__)
 
@@ -85,114 +74,6 @@ EXIT_OK, EXIT_ERROR = 0, 1
 class _Abandon(BaseException):
     """Raised by the signal handler to abandon the job in progress (a ``BaseException``, so that
     refiners catching ``Exception`` do not swallow it)."""
-
-
-def error_result(job_id: str, attempt: int, reason: str, time_s: float = 0.0,
-                 scenes: tuple[str, ...] = ()) -> RefinementResult:
-    """The answer to a job the worker could not run: ``failed``, depth ``None``, no facts."""
-    return RefinementResult(
-        job_id=job_id,
-        attempt=attempt,
-        status="failed",
-        concretizations=(),
-        failure=RefinementFailure(None, (), f"worker error: {reason}"),
-        time_s=time_s,
-        scenes=scenes,
-    )
-
-
-@dataclass(frozen=True)
-class JobIdentity:
-    """Who a job payload is from and how to answer it, read even from a payload that is not a
-    valid job."""
-
-    job_id: str
-    attempt: int
-    reply_to: str
-
-
-def job_identity(payload: bytes) -> JobIdentity | None:
-    """The job id, attempt and coordinator of a job payload (``reply_to`` empty when it has no
-    usable one); ``None`` when it has no job id."""
-    try:
-        data = msgpack.unpackb(payload, raw=False, strict_map_key=False)
-    except Exception:  # noqa: BLE001 - a payload that does not unpack has no identity
-        return None
-    if not (isinstance(data, dict) and isinstance(data.get("job_id"), str)):
-        return None
-    reply_to = data.get("reply_to")
-    if not isinstance(reply_to, str) or not _valid_id(reply_to):
-        reply_to = ""
-    attempt = data.get("attempt", 0)
-    return JobIdentity(data["job_id"], attempt if isinstance(attempt, int) else 0, reply_to)
-
-
-def _valid_id(text: str) -> bool:
-    try:
-        check_worker_id(text)
-    except ValueError:
-        return False
-    return True
-
-
-def handle_job(payload: bytes, world_cache: WorldCache) -> RefinementResult | None:
-    """The result to answer a job payload with, or ``None`` when there is no one to answer
-    (the payload has no job id). Never raises an ``Exception`` (see the module docstring)."""
-    started = time.perf_counter()
-    try:
-        job = RefinementJob.from_msgpack(payload)
-    except WireFormatError as exc:
-        identity = job_identity(payload)
-        if identity is None:
-            log.warning("dropped a job payload that is not a refinement job: %s", exc)
-            return None
-        log.warning("job %s (attempt %d): unreadable: %s", identity.job_id, identity.attempt,
-                    exc)
-        return error_result(identity.job_id, identity.attempt, f"unreadable job: {exc}")
-    try:
-        return refine_path(job, world_cache)
-    except MissingScene as exc:
-        log.info("job %s (attempt %d): %s; asking for it", job.job_id, job.attempt, exc)
-        return RefinementResult(job.job_id, job.attempt, "missing-scene", (),
-                                RefinementFailure(None, (), str(exc)),
-                                scenes=world_cache.digests())
-    except Exception as exc:  # noqa: BLE001 - a job must never take the worker down
-        expected = isinstance(exc, JobError | UnknownDomainError)
-        log.warning("job %s (attempt %d) could not be run: %s\n%s", job.job_id, job.attempt, exc,
-                    traceback.format_exc().rstrip())
-        if not expected:
-            log.warning("releasing the cached worlds after an unexpected refiner error")
-            try:
-                world_cache.close()
-            except Exception:  # noqa: BLE001 - a world that does not let go is dropped anyway
-                log.warning("releasing the cached worlds failed", exc_info=True)
-        return error_result(job.job_id, job.attempt, f"{type(exc).__name__}: {exc}",
-                            time.perf_counter() - started, world_cache.digests())
-
-
-def warm_up() -> tuple[str, ...]:
-    """Import the simulator and every known refiner library now, so that the first job does not
-    pay for it; return the names of the libraries that imported. A library that fails to import
-    is logged and left out (a job naming it gets a worker error)."""
-    import importlib
-
-    try:
-        import_pybullet()
-    except ImportError as exc:
-        log.warning("PyBullet is not installed (pip install 'stamp[worker]'): %s", exc)
-        return ()
-    from workers import ompl_support
-
-    ompl_support.set_ompl_log_level("error")
-    loaded = []
-    for name, target in sorted(known_refiners().items()):
-        try:
-            importlib.import_module(target.partition(":")[0])
-        except Exception as exc:  # noqa: BLE001 - one broken plugin must not stop the worker
-            log.warning("refiner library %s (%s) does not import: %s", name, target, exc)
-        else:
-            loaded.append(name)
-    return tuple(loaded)
 
 
 def _read_jobs(jobs: zenoh.Subscriber, inbox: queue.Queue[tuple[JobIdentity, bytes] | None],
@@ -274,21 +155,24 @@ def run_worker(
     worker_id: str | None = None,
     stop: threading.Event | None = None,
     parent_pid: int | None = None,
+    executor: Executor | None = None,
 ) -> int:
     """Serve jobs until stopped (see the module docstring); return the exit code (0 stopped).
 
     ``connect``: zenoh endpoints of the coordinator or a router (``tcp/HOST:PORT``);
     ``worker_id``: default :func:`common.transport.new_worker_id`; ``stop``: set it to stop;
     ``parent_pid``: also stop when this process is no longer our parent (local launchers pass
-    their pid, so that workers never outlive them). SIGTERM/SIGINT handlers are installed only
-    when called from the main thread (and restored on return). ``ValueError`` for a bad
-    endpoint, namespace or worker id; exit code 1 when zenoh fails at run time.
+    their pid, so that workers never outlive them); ``executor``: one already started (the
+    command line starts it before zenoh is loaded), closed on return. SIGTERM/SIGINT handlers
+    are installed only when called from the main thread (and restored on return).
+    ``ValueError`` for a bad endpoint, namespace or worker id; exit code 1 when zenoh fails at
+    run time or the executor does not start.
     """
     config = worker_config(connect)
     keys = Keys(namespace)
     worker_id = check_worker_id(worker_id) if worker_id is not None else new_worker_id()
     stop = stop if stop is not None else threading.Event()
-    busy = threading.Event()  # set while a job runs in this thread
+    busy = threading.Event()  # set while this thread waits for a job's answer
 
     def on_signal(signum: int, _frame: object) -> None:
         log.info("worker %s: %s received, stopping", worker_id, signal.Signals(signum).name)
@@ -300,29 +184,36 @@ def run_worker(
     if threading.current_thread() is threading.main_thread():
         for signum in (signal.SIGTERM, signal.SIGINT):
             previous[signum] = signal.signal(signum, on_signal)
+    started_at = time.time()
+    if executor is None:
+        executor = Executor()
+        executor.start()  # it imports the simulator while the session opens
     try:
-        started_at = time.time()
-        refiners = warm_up()
-        if stop.is_set():
-            return EXIT_OK
-        hello = WorkerHello(worker_id, socket.gethostname(), os.getpid(), refiners,
-                            PROTOCOL_VERSION, started_at).to_msgpack()
         session = _open_session(config, stop, parent_pid, connect)
         if session is None:
             return EXIT_OK
-        with WorldCache() as cache, session:
-            _serve(session, keys, worker_id, hello, cache, stop, busy, parent_pid)
+        with session:
+            refiners = executor.ready()
+            if stop.is_set():
+                return EXIT_OK
+            hello = WorkerHello(worker_id, socket.gethostname(), os.getpid(), refiners,
+                                PROTOCOL_VERSION, started_at).to_msgpack()
+            _serve(session, keys, worker_id, hello, executor, stop, busy, parent_pid)
     except zenoh.ZError as exc:
         log.error("worker %s: zenoh: %s", worker_id, exc)
         return EXIT_ERROR
+    except RuntimeError as exc:
+        log.error("worker %s: %s", worker_id, exc)
+        return EXIT_ERROR
     finally:
+        executor.close()
         for signum, handler in previous.items():
             signal.signal(signum, handler)
     log.info("worker %s: stopped", worker_id)
     return EXIT_OK
 
 
-def _serve(session: zenoh.Session, keys: Keys, worker_id: str, hello: bytes, cache: WorldCache,
+def _serve(session: zenoh.Session, keys: Keys, worker_id: str, hello: bytes, executor: Executor,
            stop: threading.Event, busy: threading.Event, parent_pid: int | None) -> None:
     """The worker's declarations and main loop, on an open session."""
     inbox: queue.Queue[tuple[JobIdentity, bytes] | None] = queue.Queue()
@@ -372,7 +263,8 @@ def _serve(session: zenoh.Session, keys: Keys, worker_id: str, hello: bytes, cac
             held = session.liveliness().declare_token(keys.busy(worker_id, identity.reply_to))
             busy.set()
             try:
-                result = handle_job(payload, cache)
+                result = executor.run(payload, identity.job_id, identity.attempt,
+                                      identity.max_time)
             finally:
                 busy.clear()
             try:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import importlib
 import logging
+import os
 from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -53,14 +54,27 @@ class MissingScene(LookupError):
         self.digest = digest
 
 
+REFINERS_ENV = "STAMP_REFINERS"
+"""Environment variable naming more refiner libraries, ``NAME=module:factory`` separated by
+commas: a deployment (or a test) adds one without packaging it."""
+
+
 def known_refiners() -> dict[str, str]:
-    """Refiner libraries this worker can load: the built-in ones and those registered in the
-    ``stamp.refiners`` entry-point group (name -> ``module:factory``)."""
+    """Refiner libraries this worker can load: the built-in ones, those registered in the
+    ``stamp.refiners`` entry-point group and those in :data:`REFINERS_ENV` (name ->
+    ``module:factory``)."""
     from importlib.metadata import entry_points
 
     known = dict(BUILTIN_REFINERS)
     for ep in entry_points(group="stamp.refiners"):
         known[ep.name] = ep.value
+    extra = (part.strip() for part in os.environ.get(REFINERS_ENV, "").split(","))
+    for item in filter(None, extra):
+        name, sep, target = item.partition("=")
+        if sep and name and ":" in target:
+            known[name.strip()] = target.strip()
+        else:
+            log.warning("%s: %r is not NAME=module:factory; ignored", REFINERS_ENV, item)
     return known
 
 

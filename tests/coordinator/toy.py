@@ -83,8 +83,13 @@ def outcomes(action: ActionRef) -> tuple[GroundOutcome, ...]:
     )
 
 
+SCENE = pick_place_scene().scene
+HOME = SCENE.robot.home
+"""The robot stands still at home: the toy's concrete states differ in their flags only."""
+
+
 def state_of(atoms) -> ConcreteState:
-    return ConcreteState.make(RobotConfig((0.0,)), flags={"atoms": " ".join(sorted(atoms))})
+    return ConcreteState.make(RobotConfig(HOME), flags={"atoms": " ".join(sorted(atoms))})
 
 
 def atoms_of(state: ConcreteState) -> list[str]:
@@ -92,7 +97,6 @@ def atoms_of(state: ConcreteState) -> list[str]:
     return [] if not text else ["(" + a for a in text[1:].split(" (")]
 
 
-SCENE = pick_place_scene().scene
 
 
 def instance(name: str, objects: str, init: list[str], goal: str,
@@ -130,7 +134,7 @@ def fake_refine(job: RefinementJob, fail: FailScript, tries: dict[str, int],
             OutcomeState(o.name, o.probability, o.effect, state_of(o.effect.apply(atoms)))
             for o in step.outcomes
         )
-        concs.append(ActionConcretization(step.action, (), (Segment(((0.0,), (0.0,))),), outs))
+        concs.append(ActionConcretization(step.action, (), (Segment((HOME, HOME)),), outs))
         atoms = list(next(o for o in outs if o.name == step.outcome).effect.apply(atoms))
     return RefinementResult(job.job_id, job.attempt, "refined", tuple(concs))
 
@@ -169,7 +173,8 @@ class FakeDispatcher:
         busy = {w for w, _ in self.in_flight.values()}
         return [w for w in self.workers() if w not in busy]
 
-    def submit(self, job: RefinementJob, *, worker_id: str | None = None) -> str | None:
+    def submit(self, job: RefinementJob, *, worker_id: str | None = None,
+               avoid=()) -> str | None:
         idle = [w for w in self.idle_workers() if worker_id in (None, w)]
         if not idle:
             return None

@@ -77,7 +77,7 @@ def test_worker_hello_round_trips_and_refuses_other_versions():
 
 
 def test_job_payloads_a_worker_cannot_run_get_worker_errors_not_exceptions():
-    from workers.service import handle_job
+    from workers.executor import handle_job
     from workers.world_cache import WorldCache
 
     with WorldCache() as cache:

@@ -290,6 +290,7 @@ def _slow_job(job_id: str, seconds: float):
 
 
 def test_a_worker_holds_one_job_and_another_coordinator_waits_until_it_is_done(cluster):
+    from common.refinement import RefinementFailure, RefinementResult
     from coordinator.worker_pool import WorkerPool
     from tests.transport.conftest import EventStream
 
@@ -301,14 +302,23 @@ def test_a_worker_holds_one_job_and_another_coordinator_waits_until_it_is_done(c
         while worker_id not in other.idle_workers():
             assert time.monotonic() < deadline, "the second coordinator never saw the worker"
             theirs.pump(0.05)
-        slow = _slow_job("slow-1", 1.5)
-        assert cluster.pool.submit(slow, worker_id=worker_id) == worker_id
-        # Sent on the same link right after: it reaches the worker while it holds slow-1.
-        second = example_job("second-coordinator")
-        assert other.submit(second, worker_id=worker_id) == worker_id
-        refused = theirs.wait_for(lambda e: isinstance(e, JobLost) and e.job == second)
-        assert refused.reason == "the worker was busy with another coordinator's job"
-        # Then its busy token tells the second coordinator to keep off until the job is done.
+        answers: list[RefinementResult] = []
+        probe = cluster.session.declare_subscriber(
+            Keys().result("probe", worker_id),
+            lambda sample: answers.append(RefinementResult.from_msgpack(sample.payload.to_bytes())))
+        try:
+            slow = _slow_job("slow-1", 1.5)
+            assert cluster.pool.submit(slow, worker_id=worker_id) == worker_id
+            # A job from a third coordinator while the worker holds slow-1: answered busy.
+            sneaky = replace(example_job("sneaky"), reply_to="probe")
+            cluster.session.put(Keys().job(worker_id), sneaky.to_msgpack())
+            while not answers:
+                assert time.monotonic() < deadline, "the worker did not refuse the second job"
+                time.sleep(0.01)
+            assert (answers[0].job_id, answers[0].status) == ("sneaky", "busy")
+        finally:
+            probe.undeclare()
+        # The busy token tells the second coordinator to keep off until slow-1 is done.
         while next(i for i in other.workers() if i.worker_id == worker_id).state != "elsewhere":
             assert time.monotonic() < deadline
             theirs.pump(0.05)
@@ -319,10 +329,17 @@ def test_a_worker_holds_one_job_and_another_coordinator_waits_until_it_is_done(c
         while worker_id not in other.idle_workers():
             assert time.monotonic() < deadline + 10
             theirs.pump(0.05)
-        assert other.submit(example_job("now"), worker_id=worker_id) == worker_id
-        assert theirs.done("now")["now"].result.status == "refined"
-        # Neither heard the other's answers.
-        assert not [e for e in theirs.history if isinstance(e, JobDone) and e.stale]
+        job = example_job("now")
+        assert other.submit(job, worker_id=worker_id) == worker_id
+        # Had another coordinator's job come first, the worker's "busy" would send it back:
+        refusal = RefinementResult("now", 0, "busy", (), RefinementFailure(None, (), "busy"))
+        other._inbox.put(("result", Keys().result(other.coordinator_id, worker_id),
+                          refusal.to_msgpack()))
+        lost = theirs.wait_for(lambda e: isinstance(e, JobLost) and e.job == job)
+        assert lost.reason == "the worker was busy with another coordinator's job"
+        assert worker_id not in other.idle_workers()  # it backs off for a moment
+        assert not [e for e in theirs.history if isinstance(e, JobDone) and not e.stale
+                    and e.result.job_id != "now"]
 
 
 def test_an_answer_over_the_size_limit_is_not_read_and_its_job_is_lost(cluster, monkeypatch):
