@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 
 from cli.arguments import non_negative_int, positive_float
@@ -55,7 +56,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     except ImportError as exc:
         return _worker_import_error("validate", exc)
     try:
-        report = validate_policy(policy, max_time=args.time_limit)
+        report = validate_policy(policy, max_time=args.time_limit, jobs=args.jobs)
     except SceneLoadError as exc:
         print(f"error: {args.policy_file}: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -135,6 +136,9 @@ def add_policy_commands(subparsers) -> None:
     validate.add_argument("--json", action="store_true", help="print one JSON object")
     validate.add_argument("--time-limit", type=positive_float, default=math.inf, metavar="S",
                           help="stop replaying after S seconds (the file is then invalid)")
+    validate.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1, metavar="N",
+                          help="replay edges in N processes (default: the cores, "
+                          "%(default)s here; small files use one)")
     validate.set_defaults(run=_cmd_validate)
 
     render = subparsers.add_parser(

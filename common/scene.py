@@ -25,7 +25,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
-from common.concrete_state import Pose, RobotConfig
+from common.concrete_state import Pose, Quat, RobotConfig, Vec3
 
 Rgba = tuple[float, float, float, float]
 Limits = tuple[tuple[float, float], ...]
@@ -163,17 +163,23 @@ class RobotSpec:
 
     def config_from_vector(self, vector: Sequence[float]) -> RobotConfig:
         """The :class:`RobotConfig` of a configuration vector (see module docstring)."""
+        base = self.base_from_vector(vector)
+        return RobotConfig(tuple(vector[self.base_dims :]), None if base is None else Pose(*base))
+
+    def base_from_vector(self, vector: Sequence[float]
+                         ) -> tuple[Vec3, Quat] | None:
+        """The base position and orientation a configuration vector gives (``None``: a robot
+        bolted to the world); checks the vector's length."""
         if len(vector) != self.dimension:
             raise ValueError(f"expected {self.dimension} values, got {len(vector)}")
-        joints = tuple(vector[self.base_dims :])
         if self.kind == "fixed":
-            return RobotConfig(joints, None)
+            return None
         if self.kind == "mobile":
             x, y, yaw = vector[0], vector[1], vector[2]
             z = self.base_pose.position[2]
         else:
             x, y, z, yaw = vector[0], vector[1], vector[2], vector[3]
-        return RobotConfig(joints, Pose((x, y, z), yaw_quaternion(yaw)))
+        return (x, y, z), yaw_quaternion(yaw)
 
     def vector_from_config(self, config: RobotConfig) -> tuple[float, ...]:
         """Inverse of :meth:`config_from_vector` (the base must be a pure yaw rotation)."""

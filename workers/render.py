@@ -96,7 +96,7 @@ def _frames(world: ReplayWorld, policy: PolicyFile, path: FilePath, step: float
         for segment in edge.segments:
             if held is not None and segment.held is None:  # release where the gripper is
                 world.set_config(segment.path[0])
-                world.place(held.name, world.held_pose(held))
+                world.carry(held)
             held = segment.held
             pts = segment.path
             yield Frame(pts[0], held), True
@@ -110,7 +110,7 @@ def _frames(world: ReplayWorld, policy: PolicyFile, path: FilePath, step: float
 def _render(world: ReplayWorld, frame: Frame, camera: Camera) -> bytes:
     world.set_config(frame.config)
     if frame.held is not None:
-        world.place(frame.held.name, world.held_pose(frame.held))
+        world.carry(frame.held)
     view = p.computeViewMatrixFromYawPitchRoll(
         camera.target, camera.distance, camera.yaw, camera.pitch, 0.0, 2,
         physicsClientId=world.client,

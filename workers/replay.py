@@ -19,13 +19,19 @@ penetration deeper than the margin (1 mm, the refiners' :data:`PENETRATION_MARGI
   ``disabled_collisions`` (what ``URDF_USE_SELF_COLLISION`` plus the spec disables);
 - the held object against every other scene body and every robot link except the
   ``gripper_links``; the platform against the arm's root link is not checked (bolted together).
+
+A pair is queried only when the axis-aligned bounding boxes Bullet keeps for its two sides
+overlap (``getAABB``): boxes that do not overlap hold shapes that cannot touch, so this skips
+queries (most pairs are far apart), never collisions.
 """
 
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import pybullet as p
 import pybullet_data
@@ -66,48 +72,67 @@ class ReplayWorld:
     joint_limits: tuple[tuple[float, float], ...]
     margin: float = PENETRATION_MARGIN
     _names: dict[int, str] = field(default_factory=dict)
+    robot_links: tuple[int, ...] = ()
+    """The robot's links that have collision geometry."""
+    body_links: dict[int, tuple[int, ...]] = field(default_factory=dict)
+    """Every scene body's links, by body id (``-1``: the base)."""
+    _boxes: list[Box3] = field(default_factory=list)
+    """Each scene body's box (in ``bodies`` order), kept current by :meth:`place`: scene bodies
+    move only there."""
+    _box_row: dict[int, int] = field(default_factory=dict)
+    _pair_rows: tuple[tuple[int, int], ...] = ()
+    """Positions in ``robot_links`` of each ``self_pairs`` entry's two links."""
 
     # -- posing --------------------------------------------------------------------------------
     def set_config(self, q: Sequence[float]) -> None:
         """Put the robot at configuration vector ``q`` (base coordinates first)."""
         spec = self.scene.robot
         cid = self.client
-        config = spec.config_from_vector(tuple(q))
-        if config.base is not None:
-            base = config.base
-            p.resetBasePositionAndOrientation(
-                self.robot, base.position, base.orientation, physicsClientId=cid
-            )
+        base = spec.base_from_vector(q)
+        if base is not None:
+            position, orientation = base
+            p.resetBasePositionAndOrientation(self.robot, position, orientation,
+                                              physicsClientId=cid)
             if self.platform is not None:
-                pos, orn = p.multiplyTransforms(
-                    base.position, base.orientation,
-                    spec.platform_offset.position, spec.platform_offset.orientation,
-                )
+                offset = spec.platform_offset
+                pos, orn = p.multiplyTransforms(position, orientation,
+                                                offset.position, offset.orientation)
                 p.resetBasePositionAndOrientation(self.platform, pos, orn, physicsClientId=cid)
-        for j, v in zip(self.joints, config.joints):
-            p.resetJointState(self.robot, j, v, physicsClientId=cid)
+        if self.joints:
+            p.resetJointStatesMultiDof(self.robot, self.joints,
+                                       [[v] for v in q[spec.base_dims:]], physicsClientId=cid)
+
+    def _ee_transform(self) -> tuple[Sequence[float], Sequence[float]]:
+        if self.ee_link is None:
+            return p.getBasePositionAndOrientation(self.robot, physicsClientId=self.client)
+        s = p.getLinkState(self.robot, self.ee_link, computeForwardKinematics=True,
+                           physicsClientId=self.client)
+        return s[4], s[5]
 
     def ee_pose(self) -> Pose:
         """World pose of the end-effector link at the current configuration."""
-        if self.ee_link is None:
-            pos, orn = p.getBasePositionAndOrientation(self.robot, physicsClientId=self.client)
-        else:
-            s = p.getLinkState(self.robot, self.ee_link, computeForwardKinematics=True,
-                               physicsClientId=self.client)
-            pos, orn = s[4], s[5]
-        return Pose(pos, orn)
+        return Pose(*self._ee_transform())
 
     def held_pose(self, held: HeldObject) -> Pose:
         """Where the held object is at the current configuration: ``ee * grasp``."""
-        ee = self.ee_pose()
-        pos, orn = p.multiplyTransforms(ee.position, ee.orientation,
-                                        held.grasp.position, held.grasp.orientation)
-        return Pose(pos, orn)
+        return Pose(*self._held_transform(held))
+
+    def _held_transform(self, held: HeldObject) -> tuple[Sequence[float], Sequence[float]]:
+        pos, orn = self._ee_transform()
+        return p.multiplyTransforms(pos, orn, held.grasp.position, held.grasp.orientation)
 
     def place(self, name: str, pose: Pose) -> None:
         """Move body ``name`` to ``pose``."""
-        p.resetBasePositionAndOrientation(self.bodies[name], pose.position, pose.orientation,
+        self._move(self.bodies[name], pose.position, pose.orientation)
+
+    def carry(self, held: HeldObject) -> None:
+        """Move the held object to where the gripper has it (:meth:`held_pose`)."""
+        self._move(self.bodies[held.name], *self._held_transform(held))
+
+    def _move(self, body: int, position: Sequence[float], orientation: Sequence[float]) -> None:
+        p.resetBasePositionAndOrientation(body, position, orientation,
                                           physicsClientId=self.client)
+        self._refresh_box(body)
 
     def load_state(self, state: ConcreteState) -> None:
         """Robot at the state's configuration, free objects at their poses (movable bodies the
@@ -118,7 +143,7 @@ class ReplayWorld:
             if body.movable and (state.held is None or body.name != state.held.name):
                 self.place(body.name, poses.get(body.name, body.pose))
         if state.held is not None:
-            self.place(state.held.name, self.held_pose(state.held))
+            self.carry(state.held)
 
     # -- checking ------------------------------------------------------------------------------
     def _label(self, body: int, link: int) -> str:
@@ -128,11 +153,11 @@ class ReplayWorld:
             return "robot/platform"
         return self._names.get(body, str(body))
 
-    @property
+    @cached_property
     def _bolted(self) -> bool:
         return self.scene.robot.kind == "fixed"
 
-    @property
+    @cached_property
     def _fixed(self) -> frozenset[str]:
         return frozenset(b.name for b in self.scene.bodies if not b.movable)
 
@@ -146,6 +171,14 @@ class ReplayWorld:
                 worst = (c[8], c[3], c[4])
         return worst
 
+    def _body_box(self, body: int) -> Box3:
+        """The box around all of a body's links."""
+        return _union([p.getAABB(body, link, physicsClientId=self.client)
+                       for link in self.body_links.get(body, (-1,))])
+
+    def _refresh_box(self, body: int) -> None:
+        self._boxes[self._box_row[body]] = self._body_box(body)
+
     def penetrations(self, held: HeldObject | None, *, first_only: bool = False
                      ) -> list[Penetration]:
         """Collisions at the current poses (see the module docstring)."""
@@ -157,35 +190,47 @@ class ReplayWorld:
             found.append(Penetration(self._label(a, la), self._label(b, lb), -depth))
             return first_only
 
-        movers = [self.robot] + ([self.platform] if self.platform is not None else [])
-        for mover in movers:
-            for name, bid in self.bodies.items():
-                if bid == held_id:
+        cid = self.client
+        links = [p.getAABB(self.robot, link, physicsClientId=cid) for link in self.robot_links]
+        robot_box = _union(links)
+        boxes = self._boxes
+        movers = [(self.robot, [_meets(robot_box, box) and _meets_any(box, links)
+                                for box in boxes])]
+        if self.platform is not None:
+            platform_box = self._body_box(self.platform)
+            movers.append((self.platform, [_meets(platform_box, box) for box in boxes]))
+        for mover, near in movers:
+            for (name, bid), close in zip(self.bodies.items(), near):
+                if bid == held_id or not close:
                     continue
                 hit = self._deepest(mover, bid, skip_root=(
                     mover == self.robot and self._bolted and name in self._fixed))
                 if hit and add(mover, bid, hit):
                     return found
-        for a, b in self.self_pairs:
-            hit = self._deepest(self.robot, self.robot, linkIndexA=a, linkIndexB=b)
-            if hit and add(self.robot, self.robot, hit):
-                return found
-        if self.platform is not None:
-            for c in p.getClosestPoints(self.platform, self.robot, 0.0,
-                                        physicsClientId=self.client):
+        for k, (a, b) in enumerate(self._pair_rows):
+            if _meets(links[a], links[b]):
+                a, b = self.self_pairs[k]
+                hit = self._deepest(self.robot, self.robot, linkIndexA=a, linkIndexB=b)
+                if hit and add(self.robot, self.robot, hit):
+                    return found
+        if self.platform is not None and _meets_any(platform_box, links):
+            for c in p.getClosestPoints(self.platform, self.robot, 0.0, physicsClientId=cid):
                 if c[4] != -1 and c[8] < -self.margin:
                     if add(self.platform, self.robot, (c[8], c[3], c[4])):
                         return found
                     break
         if held_id is not None:
-            for name, bid in self.bodies.items():
-                if bid == held_id:
+            held_box = boxes[self._box_row[held_id]]
+            for bid, box in zip(self.bodies.values(), boxes):
+                if bid == held_id or not _meets(held_box, box):
                     continue
                 hit = self._deepest(held_id, bid)
                 if hit and add(held_id, bid, hit):
                     return found
             worst = None
-            for c in p.getClosestPoints(held_id, self.robot, 0.0, physicsClientId=self.client):
+            points = (p.getClosestPoints(held_id, self.robot, 0.0, physicsClientId=cid)
+                      if _meets_any(held_box, links) else ())
+            for c in points:
                 deeper = worst is None or c[8] < worst[0]
                 if c[4] not in self.gripper_links and c[8] < -self.margin and deeper:
                     worst = (c[8], c[3], c[4])
@@ -211,6 +256,37 @@ class ReplayWorld:
     def close(self) -> None:
         """Disconnect the client."""
         p.disconnect(self.client)
+
+
+Box3 = tuple[Sequence[float], Sequence[float]]
+"""An axis-aligned box: its low and high corners."""
+
+
+def _union(boxes: Sequence[Box3]) -> Box3:
+    """The box around ``boxes`` (none: a box that meets nothing)."""
+    if not boxes:
+        return (math.inf,) * 3, (-math.inf,) * 3
+    if len(boxes) == 1:
+        return boxes[0]
+    lows, highs = zip(*boxes)
+    return tuple(map(min, zip(*lows))), tuple(map(max, zip(*highs)))
+
+
+def _meets(a: Box3, b: Box3) -> bool:
+    """Whether two boxes overlap (touching counts)."""
+    (al, ah), (bl, bh) = a, b
+    return (al[0] <= bh[0] and bl[0] <= ah[0] and al[1] <= bh[1] and bl[1] <= ah[1]
+            and al[2] <= bh[2] and bl[2] <= ah[2])
+
+
+def _meets_any(box: Box3, others: Sequence[Box3]) -> bool:
+    """Whether ``box`` overlaps any of ``others`` (:func:`_meets`, inlined: a hot loop)."""
+    (l0, l1, l2), (h0, h1, h2) = box
+    for low, high in others:
+        if (low[0] <= h0 and l0 <= high[0] and low[1] <= h1 and l1 <= high[1]
+                and low[2] <= h2 and l2 <= high[2]):
+            return True
+    return False
 
 
 def _shape(shape: Shape, color: Sequence[float], client: int) -> tuple[int, int]:
@@ -342,7 +418,15 @@ def _load(scene: Scene, client: int) -> ReplayWorld:
         self_pairs=self_pairs,
         joint_limits=tuple(spec.base_limits) + tuple(limits),
         _names=names,
+        robot_links=tuple(with_geometry),
+        body_links={bid: tuple(range(-1, p.getNumJoints(bid, physicsClientId=client)))
+                    for bid in bodies.values()},
+        _boxes=[((0.0,) * 3,) * 2] * len(bodies),
+        _box_row={bid: row for row, bid in enumerate(bodies.values())},
+        _pair_rows=tuple((with_geometry.index(a), with_geometry.index(b)) for a, b in self_pairs),
     )
+    for bid in bodies.values():
+        world._refresh_box(bid)
     if spec.home or spec.base_dims:
         world.set_config(spec.vector_from_config(spec.home_config()))
     return world

@@ -22,9 +22,10 @@ from the file alone (:mod:`workers.replay`, not the refiners' code) and checks:
 - **goal leaves**: a leaf marked ``goal`` has a concrete state meeting the file's goal conditions
   and, when the file gives its abstract atoms, holds the goal atoms.
 
-An edge's check depends only on its node's state and the edge, so each edge is replayed once
-even when many RTL paths (of a DAG) share it; errors name the first path (depth first, file
-order) through the node. ``covered_probability`` is the total probability of the RTL paths whose
+The constants named here are in :mod:`workers.edge_replay`, which replays the edges. An edge's
+check depends only on its node's state and the edge, so each edge is replayed once even when many
+RTL paths (of a DAG) share it, and edges can be replayed in parallel (``jobs``) with the same
+result; errors name the first path (depth first, file order) through the node. ``covered_probability`` is the total probability of the RTL paths whose
 every edge is refined and valid and whose leaf is a valid goal leaf; ``paths_checked`` counts the
 RTL paths whose every edge is refined (and so was replayed). The file is ``valid`` when nothing
 is in error; unrefined parts are not errors, they only do not count as covered.
@@ -32,33 +33,16 @@ is in error; unrefined parts are not errors, they only do not count as covered.
 
 from __future__ import annotations
 
-import logging
 import math
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from common.concrete_state import ConcreteState, HeldObject, Pose
 from common.policy_file import FilePath, PolicyEdge, PolicyFile, PolicyNode, read_policy
-from workers.replay import ReplayWorld, load_replay_world
+from workers.replay_pool import check_edges
 
-log = logging.getLogger(__name__)
-
-MAX_JOINT_STEP = 0.01
-"""Largest step (rad) of a joint or yaw coordinate between two replayed states."""
-MAX_TRANSLATION_STEP = 0.005
-"""Largest step (m) of a base translation coordinate between two replayed states."""
-CONFIG_TOL = 1e-6
-"""Largest gap (max-norm) between configurations that must coincide."""
-ATTACH_POSITION_TOL = 1e-3
-"""Metres an object may be from where the gripper has it (grasp, release, child states)."""
-ATTACH_ANGLE_TOL = 1e-2
-"""Radians an object may be rotated from where the gripper has it."""
 PROBABILITY_TOL = 1e-6
 """How far from 1 an edge's outcome probabilities may sum."""
-HIDDEN_FLAG = "hidden:{name}"
-"""Flag of an object whose pose is not known yet (see the module docstring: revealed objects)."""
 
 
 @dataclass(frozen=True)
@@ -77,173 +61,6 @@ class ValidationReport:
             "paths_checked": self.paths_checked,
             "errors": list(self.errors),
         }
-
-
-def _pose_gap(a: Pose, b: Pose) -> tuple[float, float]:
-    """(distance m, rotation angle rad) between two poses. Written here rather than taken from
-    ``workers.ik.pose_error``: the validator shares no code with the refiners' stack."""
-    dp = math.dist(a.position, b.position)
-    dot = abs(sum(x * y for x, y in zip(a.orientation, b.orientation)))
-    norm = math.sqrt(sum(x * x for x in a.orientation) * sum(x * x for x in b.orientation))
-    return dp, 2.0 * math.acos(min(1.0, dot / norm)) if norm > 0 else math.pi
-
-
-def _poses_agree(a: Pose, b: Pose) -> bool:
-    dp, da = _pose_gap(a, b)
-    return dp <= ATTACH_POSITION_TOL and da <= ATTACH_ANGLE_TOL
-
-
-def _same_held(a: HeldObject | None, b: HeldObject | None) -> bool:
-    if a is None or b is None:
-        return a is b
-    return a.name == b.name and _poses_agree(a.grasp, b.grasp)
-
-
-def _gap(a: Sequence[float], b: Sequence[float]) -> float:
-    if len(a) != len(b):
-        return math.inf
-    return max((abs(x - y) for x, y in zip(a, b)), default=0.0)
-
-
-class _EdgeReplay:
-    """Replays one edge from its node's state; collects its errors."""
-
-    def __init__(self, world: ReplayWorld, steps: tuple[float, ...], deadline: float) -> None:
-        self.world = world
-        self.steps = steps
-        self.deadline = deadline
-        self.spec = world.scene.robot
-
-    def run(self, state: ConcreteState, edge: PolicyEdge, children: dict[int, PolicyNode]
-            ) -> list[str]:
-        world = self.world
-        world.load_state(state)
-        free = dict(state.objects)
-        movable = set(world.scene.movable_names)
-        for body in world.scene.bodies:
-            if body.movable and body.name not in free and (
-                state.held is None or state.held.name != body.name
-            ):
-                free[body.name] = body.pose
-        hidden = {n for n in free if state.flag(HIDDEN_FLAG.format(name=n)) is True}
-        hidden -= {s.held.name for s in edge.segments if s.held is not None}
-        held = state.held
-        q_prev = self.spec.vector_from_config(state.robot)
-        for k, segment in enumerate(edge.segments):
-            where = f"segment {k}"
-            first = segment.path[0]
-            gap = _gap(first, q_prev)
-            if gap > CONFIG_TOL:
-                before = "the node's configuration" if k == 0 else f"the end of segment {k - 1}"
-                return [f"{where} starts {gap:.4g} away from {before} (a gap in the trajectory)"]
-            world.set_config(first)
-            if not _same_held(held, segment.held):
-                error = self._attachment(held, segment.held, free, movable, where)
-                if error:
-                    return [error]
-            held = segment.held
-            for i, q in enumerate(segment.path):
-                bad = [
-                    j for j, (v, (lo, hi)) in enumerate(zip(q, world.joint_limits))
-                    if not lo - 1e-9 <= v <= hi + 1e-9
-                ]
-                if len(q) != len(world.joint_limits):
-                    dims = len(world.joint_limits)
-                    return [f"{where} waypoint {i} has {len(q)} coordinates, the robot {dims}"]
-                if bad:
-                    return [f"{where} waypoint {i} is outside the limits of coordinate {bad[0]}"]
-            error = self._replay(segment.path, held, where)
-            if error:
-                return [error]
-            q_prev = segment.path[-1]
-        if held is not None:
-            world.set_config(q_prev)
-        errors = []
-        for o in edge.outcomes:
-            child = children[o.child]
-            if child.state is None:
-                errors.append(f"outcome {o.name}: child n{child.id} of a refined edge has no "
-                              "concrete state")
-                continue
-            errors += [f"outcome {o.name}: child n{child.id}: {e}"
-                       for e in self._child(child.state, q_prev, held, free, hidden)]
-        return errors
-
-    def _attachment(self, held, new, free, movable, where) -> str | None:
-        world = self.world
-        if held is not None and new is not None:
-            return (f"{where} holds {new.name} with another grasp than the previous segment's "
-                    f"{held.name} (no release in between)")
-        if held is not None:  # release: the object stays where the gripper had it
-            free[held.name] = world.held_pose(held)
-            world.place(held.name, free[held.name])
-            return None
-        assert new is not None
-        if new.name not in movable:
-            return f"{where} holds {new.name}, which is not a movable body of the scene"
-        if new.name not in free:
-            return f"{where} grasps {new.name}, which is not free"
-        dp, da = _pose_gap(free.pop(new.name), world.held_pose(new))
-        if dp > ATTACH_POSITION_TOL or da > ATTACH_ANGLE_TOL:
-            return (f"{where} grasps {new.name} {dp * 1000:.1f} mm / {da:.3f} rad away from "
-                    "where the object is")
-        return None
-
-    def _replay(self, path, held: HeldObject | None, where: str) -> str | None:
-        world = self.world
-        for i, (a, b) in enumerate(zip(path, path[1:] or path)):
-            n = max(1, math.ceil(max(
-                (abs(y - x) / s for x, y, s in zip(a, b, self.steps)), default=0.0) - 1e-9))
-            for s in range(0 if i == 0 else 1, n + 1):
-                if time.perf_counter() > self.deadline:
-                    return "validation ran out of time"
-                t = s / n
-                q = [x + (y - x) * t for x, y in zip(a, b)]
-                world.set_config(q)
-                if held is not None:
-                    world.place(held.name, world.held_pose(held))
-                hits = world.penetrations(held, first_only=True)
-                if hits:
-                    at = f"waypoint {i}" if s == 0 else (
-                        f"waypoint {i + 1}" if s == n else
-                        f"between waypoints {i} and {i + 1} (t={t:.3f})")
-                    return f"{where}, {at}: collision: {hits[0].describe()}"
-        return None
-
-    def _child(self, child: ConcreteState, q_end, held, free, hidden) -> list[str]:
-        errors = []
-        gap = _gap(self.spec.vector_from_config(child.robot), q_end)
-        if gap > CONFIG_TOL:
-            errors.append(f"its configuration is {gap:.4g} away from the trajectory's end")
-        if not _same_held(child.held, held):
-            have = "nothing" if held is None else held.name
-            errors.append(f"its held object disagrees with the replay (the gripper holds {have})")
-        child_free = dict(child.objects)
-        for name, pose in free.items():
-            stated = child_free.get(name)
-            if stated is None:
-                if child.held is None or child.held.name != name:
-                    errors.append(f"{name} is free after the replay but has no pose in the state")
-                continue
-            dp, da = _pose_gap(stated, pose)
-            if name in hidden and (dp > ATTACH_POSITION_TOL or da > ATTACH_ANGLE_TOL):
-                errors += self._revealed(name, stated, pose)
-            elif dp > ATTACH_POSITION_TOL or da > ATTACH_ANGLE_TOL:
-                errors.append(f"{name} is stated {dp * 1000:.1f} mm / {da:.3f} rad away from "
-                              "where the replay leaves it")
-        for name in child_free:
-            if name not in free:
-                errors.append(f"{name} has a free pose in the state but is held in the replay")
-        return errors
-
-    def _revealed(self, name: str, stated: Pose, replayed: Pose) -> list[str]:
-        """Errors of a hidden object that a child reveals at ``stated``: it must penetrate
-        nothing where the trajectory leaves the world."""
-        world = self.world
-        world.place(name, stated)
-        hits = world.body_penetrations(name)
-        world.place(name, replayed)
-        return [f"{name} is revealed in collision: {hits[0].describe()}"] if hits else []
 
 
 def _first_paths(policy: PolicyFile) -> dict[int, FilePath]:
@@ -288,9 +105,11 @@ def _bottom_up(policy: PolicyFile, reachable: set[int]) -> list[int]:
     return order
 
 
-def validate_policy(policy: PolicyFile, *, max_time: float = math.inf) -> ValidationReport:
-    """Replay and check ``policy`` (see the module docstring) within ``max_time`` seconds."""
-    deadline = time.perf_counter() + max_time
+def validate_policy(policy: PolicyFile, *, max_time: float = math.inf, jobs: int = 1
+                    ) -> ValidationReport:
+    """Replay and check ``policy`` (see the module docstring) within ``max_time`` seconds, the
+    edges spread over ``jobs`` processes (:func:`workers.replay_pool.check_edges`)."""
+    deadline = time.monotonic() + max_time
     index = policy.index
     first = _first_paths(policy)
     errors: list[str] = []
@@ -304,46 +123,35 @@ def validate_policy(policy: PolicyFile, *, max_time: float = math.inf) -> Valida
     root = index[policy.root]
     if root.state is None:
         errors.append(f"path n{policy.root}: node n{policy.root}: the root has no concrete state")
-    spec = policy.scene.robot
-    steps = tuple(
-        [MAX_TRANSLATION_STEP] * (spec.base_dims - 1) + [MAX_JOINT_STEP]
-        if spec.base_dims else []
-    ) + (MAX_JOINT_STEP,) * len(spec.active_joints)
-    world = load_replay_world(policy.scene)
-    try:
-        replay = _EdgeReplay(world, steps, deadline)
-        for node_id in sorted(first):
-            node = index[node_id]
-            edge = node.edge
-            if edge is None:
-                if node.leaf == "goal":
-                    goal_ok[node_id] = _check_goal(
-                        policy, node, lambda m, n=node_id: report(n, m)
-                    )
-                continue
-            probabilities = [o.probability for o in edge.outcomes]
-            total = math.fsum(probabilities)
-            ok = True
-            if any(not 0.0 < q <= 1.0 for q in probabilities) or abs(total - 1.0) > PROBABILITY_TOL:
-                report(node_id, f"outcome probabilities {probabilities} sum to {total:.6g}, not 1",
-                       edge)
-                ok = False
-            names = [o.name for o in edge.outcomes]
-            if len(set(names)) != len(names):
-                report(node_id, f"outcome names {names} are not unique", edge)
-                ok = False
-            if edge.refined:
-                if node.state is None:
-                    report(node_id, "a refined edge at a node without a concrete state", edge)
-                    ok = False
-                else:
-                    children = {o.child: index[o.child] for o in edge.outcomes}
-                    for message in replay.run(node.state, edge, children):
-                        report(node_id, message, edge)
-                        ok = False
-            edge_ok[node_id] = ok and edge.refined
-    finally:
-        world.close()
+    replayed = check_edges(policy, [
+        n for n in sorted(first)
+        if index[n].edge is not None and index[n].edge.refined and index[n].state is not None
+    ], deadline=deadline, jobs=jobs)
+    for node_id in sorted(first):
+        node = index[node_id]
+        edge = node.edge
+        if edge is None:
+            if node.leaf == "goal":
+                goal_ok[node_id] = _check_goal(policy, node, lambda m, n=node_id: report(n, m))
+            continue
+        probabilities = [o.probability for o in edge.outcomes]
+        total = math.fsum(probabilities)
+        ok = True
+        if any(not 0.0 < q <= 1.0 for q in probabilities) or abs(total - 1.0) > PROBABILITY_TOL:
+            report(node_id, f"outcome probabilities {probabilities} sum to {total:.6g}, not 1",
+                   edge)
+            ok = False
+        names = [o.name for o in edge.outcomes]
+        if len(set(names)) != len(names):
+            report(node_id, f"outcome names {names} are not unique", edge)
+            ok = False
+        if edge.refined and node.state is None:
+            report(node_id, "a refined edge at a node without a concrete state", edge)
+            ok = False
+        for message in replayed.get(node_id, ()):
+            report(node_id, message, edge)
+            ok = False
+        edge_ok[node_id] = ok and edge.refined
     covered: dict[int, float] = {}
     checked: dict[int, int] = {}
     for node_id in _bottom_up(policy, set(first)):
@@ -388,6 +196,7 @@ def _check_goal(policy: PolicyFile, node: PolicyNode, report) -> bool:
     return ok
 
 
-def validate_file(path: str | Path, *, max_time: float = math.inf) -> ValidationReport:
+def validate_file(path: str | Path, *, max_time: float = math.inf, jobs: int = 1
+                  ) -> ValidationReport:
     """Read (``PolicyFormatError`` if malformed) and validate a policy file."""
-    return validate_policy(read_policy(path), max_time=max_time)
+    return validate_policy(read_policy(path), max_time=max_time, jobs=jobs)

@@ -10,10 +10,12 @@ validation of clear-delicate-4 with real workers.
 from __future__ import annotations
 
 import itertools
+import json
 import math
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
@@ -656,6 +658,7 @@ def test_clear_delicate_4_is_solved_and_validated_end_to_end(tmp_path):
     from coordinator.solve_types import SolveOptions
     from coordinator.policy_export import policy_file
     from coordinator.embedded import run_solve
+    from workers.replay_pool import PARALLEL_MIN_STATES, estimated_states
     from workers.validate import validate_policy
 
     instance = DOMAIN.build("clear-delicate-4", seed=1)
@@ -669,3 +672,12 @@ def test_clear_delicate_4_is_solved_and_validated_end_to_end(tmp_path):
     report = validate_policy(read_policy(path))
     assert report.valid, report.errors
     assert report.covered_probability == pytest.approx(1.0) and report.paths_checked == 16
+    # ``stamp validate --jobs 2``: the edges replayed in two processes, the same report.
+    policy = read_policy(path)
+    edges = [n.id for n in policy.nodes if n.edge is not None and n.edge.refined]
+    assert sum(estimated_states(policy, edges).values()) >= PARALLEL_MIN_STATES
+    run = subprocess.run([sys.executable, "-m", "cli", "validate", "--json", "--jobs", "2",
+                          str(path)], cwd=Path(__file__).resolve().parents[2],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert json.loads(run.stdout) == report.to_plain()

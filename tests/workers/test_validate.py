@@ -190,3 +190,57 @@ def test_flying_robot_through_a_wall_is_a_collision():
     assert validate_policy(_one_move(scene, (-1.7, -2.0, 1.0, 0.5))).valid
     (error,) = validate_policy(_one_move(scene, (-2.0, 2.0, 1.0, 0.0))).errors
     assert "collision: robot/" in error and "wall_left" in error
+
+
+# -- edges replayed in several processes -----------------------------------------------------------
+
+
+@pytest.fixture
+def every_edge_in_parallel(monkeypatch):
+    """Spread edges over processes however few states they have."""
+    from workers import replay_pool
+
+    monkeypatch.setattr(replay_pool, "PARALLEL_MIN_STATES", 0)
+
+
+@pytest.mark.parametrize("start", ["fork", "spawn"])
+def test_processes_give_the_report_of_one_process(refined, every_edge_in_parallel, start):
+    """Three faults on three edges: the same errors, in the same order, from 1 or 3 processes.
+    A thread alive in the caller makes the pool spawn its processes instead of forking them."""
+    import threading
+
+    data, world, example = refined
+    tampered = copy.deepcopy(data)
+    path = _node(tampered, 0)["edge"]["segments"][0]["path"]
+    path[-2] = list(_colliding_config(world, example.start, path[-2], random.Random(1)))
+    _node(tampered, 1)["edge"]["segments"][0]["path"][0][2] += 0.05
+    _node(tampered, 2)["state"]["joints"][0] += 0.1
+    policy = policy_from_plain(tampered)
+    one = validate_policy(policy, jobs=1)
+    assert len(one.errors) == 2 and "collision" in one.errors[0] and "gap" in one.errors[1]
+    release = threading.Event()
+    other = threading.Thread(target=release.wait, daemon=True)
+    if start == "spawn":
+        other.start()
+    try:
+        assert validate_policy(policy, jobs=3) == one
+        assert validate_policy(policy_from_plain(data), jobs=2) == _validate(data)
+    finally:
+        release.set()
+
+
+def test_a_scene_that_does_not_load_fails_alike_in_processes(refined, every_edge_in_parallel):
+    from workers.replay import SceneLoadError
+
+    data, _, _ = refined
+    broken = copy.deepcopy(data)
+    broken["scene"]["robot"]["urdf"]["path"] = "no_such_robot/robot.urdf"
+    with pytest.raises(SceneLoadError, match="no_such_robot"):
+        validate_policy(policy_from_plain(broken), jobs=2)
+
+
+def test_time_limit_holds_in_processes(refined, every_edge_in_parallel):
+    data, _, _ = refined
+    report = validate_policy(policy_from_plain(data), jobs=2, max_time=0.0)
+    assert not report.valid and report.covered_probability == 0.0
+    assert report.errors and all("ran out of time" in e for e in report.errors)
