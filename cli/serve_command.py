@@ -19,7 +19,7 @@ import socket
 import sys
 from pathlib import Path
 
-from cli.arguments import non_negative_int
+from cli.arguments import add_security_arguments, non_negative_int, security_from
 from cli.exit_codes import EXIT_BAD_INPUT, EXIT_OK
 
 DEFAULT_HTTP = "127.0.0.1:8000"
@@ -72,6 +72,7 @@ def add_serve_command(sub: argparse._SubParsersAction) -> None:
                             "0: no limit)")
     serve.add_argument("--log-dir", type=Path, default=None,
                        help="where local workers write their logs (default: nowhere)")
+    add_security_arguments(serve, listens=True, connects=True)
     serve.set_defaults(run=_cmd_serve)
 
 
@@ -91,6 +92,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
     import uvicorn
 
+    from common.link_security import LinkSecurityError
     from common.transport import EndpointError
     from coordinator.api.app import create_app
     from coordinator.service.runtime import Service, ServiceConfig
@@ -99,10 +101,10 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     listen = tuple(args.listen or (DEFAULT_LISTEN,))
     service = Service(ServiceConfig(db=args.db, listen=listen, connect=tuple(args.connect or ()),
                                     workers=args.workers, max_active=args.max_active or None,
-                                    log_dir=args.log_dir))
+                                    log_dir=args.log_dir, security=security_from(args)))
     try:
         service.start()
-    except EndpointError as exc:
+    except (EndpointError, LinkSecurityError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         sock.close()
         return EXIT_BAD_INPUT

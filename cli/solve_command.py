@@ -22,9 +22,14 @@ import os
 import sys
 from pathlib import Path
 
-from cli.arguments import fraction, non_negative_int, positive_float
+from cli.arguments import (
+    add_security_arguments,
+    fraction,
+    non_negative_int,
+    positive_float,
+    security_from,
+)
 from cli.exit_codes import EXIT_BAD_INPUT, EXIT_OF_STATUS, EXIT_OK
-
 
 log = logging.getLogger(__name__)
 
@@ -98,6 +103,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     options = SolveOptions(seed=args.seed, time_limit=args.time_limit,
                            target_coverage=args.target_coverage, order=args.order,
                            cost=args.cost, abstraction=args.abstraction)
+    from common.link_security import LinkSecurityError
     from common.transport import EndpointError, free_tcp_endpoint
 
     listen = list(args.listen or ())
@@ -109,8 +115,9 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     try:
         summary, solve = run_solve(instance, options, workers=args.workers,
                                    connect=args.connect or (), listen=listen,
+                                   security=security_from(args),
                                    progress=ProgressLine(quiet=args.quiet))
-    except EndpointError as exc:
+    except (EndpointError, LinkSecurityError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if summary["error"]:
@@ -175,6 +182,7 @@ def add_solve_commands(sub: argparse._SubParsersAction) -> None:
     solve.add_argument("--out", metavar="FILE", help="write the policy file (stamp-policy/1)")
     solve.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     solve.add_argument("-q", "--quiet", action="store_true", help="no progress line")
+    add_security_arguments(solve, listens=True, connects=True)
     solve.set_defaults(run=_cmd_solve)
 
     domains = sub.add_parser("domains", help="list the domains, their parameters and problems")

@@ -47,6 +47,7 @@ from typing import TYPE_CHECKING
 
 import msgpack
 
+from common.link_security import NO_SECURITY, LinkSecurity
 from common.refinement import PROTOCOL_VERSION, WireFormatError
 
 if TYPE_CHECKING:
@@ -80,6 +81,7 @@ def session_config(
     *,
     lease_ms: int = LEASE_MS,
     mode: str = "peer",
+    security: LinkSecurity = NO_SECURITY,
 ) -> zenoh.Config:
     """A peer-mode zenoh configuration that listens on ``listen`` and connects to ``connect``.
 
@@ -97,7 +99,8 @@ def session_config(
     - connecting does not: a worker started before its coordinator keeps retrying (zenoh's
       default back-off, 1 s doubling to 4 s) and joins when the coordinator comes up, or comes
       back after a restart;
-    - lease ``lease_ms`` with :data:`KEEP_ALIVE` keep-alives per lease (see :data:`LEASE_MS`).
+    - lease ``lease_ms`` with :data:`KEEP_ALIVE` keep-alives per lease (see :data:`LEASE_MS`);
+    - TLS files and credentials of ``security`` (:mod:`common.link_security`).
     """
     import zenoh  # here, so that what only names keys (the CLI's parser) never loads zenoh
 
@@ -116,6 +119,7 @@ def session_config(
         "connect/exit_on_failure": False,
         "transport/link/tx/lease": int(lease_ms),
         "transport/link/tx/keep_alive": KEEP_ALIVE,
+        **security.settings(),
     }
     for key, value in settings.items():
         config.insert_json5(key, json.dumps(value))
@@ -150,14 +154,17 @@ def check_endpoints(*groups: Sequence[str]) -> None:
 
 
 def open_session(listen: Sequence[str] = (), connect: Sequence[str] = (), *,
-                 mode: str = "peer") -> zenoh.Session:
+                 mode: str = "peer", security: LinkSecurity = NO_SECURITY) -> zenoh.Session:
     """:func:`zenoh.open` on :func:`session_config`, with :class:`EndpointError` for an
-    endpoint that is not one or cannot be bound (taken, not this machine's address)."""
+    endpoint that is not one or cannot be bound (taken, not this machine's address) and
+    :class:`~common.link_security.LinkSecurityError` for security options that cannot work."""
     import zenoh
 
     check_endpoints(listen, connect)
+    security.check(listen, connect)
     try:
-        return zenoh.open(session_config(listen=listen, connect=connect, mode=mode))
+        return zenoh.open(session_config(listen=listen, connect=connect, mode=mode,
+                                         security=security))
     except zenoh.ZError as exc:
         raise EndpointError(f"cannot listen on {', '.join(listen)}: {zenoh_message(exc)}"
                             ) from None

@@ -14,6 +14,7 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Any, Protocol
 
+from common.link_security import NO_SECURITY, LinkSecurity
 from common.problem import ProblemInstance
 from coordinator.solve_state import SolveState
 from coordinator.solve_types import SolveOptions
@@ -39,6 +40,7 @@ def local_endpoint(listen: str) -> str:
 
 def run_solve(instance: ProblemInstance, options: SolveOptions, *, workers: int,
               connect: Sequence[str] = (), listen: Sequence[str] = (),
+              security: LinkSecurity = NO_SECURITY,
               progress: Progress | None = None, log_dir: Path | None = None,
               on_snapshot: Callable[[Any, Any], None] | None = None,
               ) -> tuple[dict[str, Any], SolveState]:
@@ -48,15 +50,18 @@ def run_solve(instance: ProblemInstance, options: SolveOptions, *, workers: int,
     snapshot (and the local workers, for fault injection). A ``KeyboardInterrupt`` (Ctrl-C)
     cancels the solve: the summary and the solve are what was refined so far.
     :class:`~common.transport.EndpointError` for an endpoint that is not one or cannot be
-    bound."""
+    bound; :class:`~common.link_security.LinkSecurityError` for TLS or credential options that
+    cannot work (``security`` is this side's, and local workers connect with it)."""
     from common.transport import free_tcp_endpoint, open_session, warn_if_unanswered
     from coordinator.local_workers import LocalWorkers
     from coordinator.scheduler import Scheduler
     from coordinator.worker_pool import WorkerPool
 
     endpoints = list(listen) or [free_tcp_endpoint()]
+    if workers:
+        security.check_local_workers()
     with ExitStack() as stack:
-        session = stack.enter_context(open_session(endpoints, list(connect)))
+        session = stack.enter_context(open_session(endpoints, list(connect), security=security))
         timer = warn_if_unanswered(session, connect, log)
         if timer is not None:
             stack.callback(timer.cancel)
@@ -65,7 +70,9 @@ def run_solve(instance: ProblemInstance, options: SolveOptions, *, workers: int,
         stack.callback(pool.close)
         local = None
         if workers:
-            local = stack.enter_context(LocalWorkers(endpoint, workers, log_dir=log_dir))
+            local = stack.enter_context(LocalWorkers(
+                endpoint, workers, log_dir=log_dir,
+                worker_arguments=security.worker_arguments()))
         scheduler = Scheduler(pool)
         problem = scheduler.submit(instance, options)
         snap = None

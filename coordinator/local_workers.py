@@ -22,6 +22,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, Self
 
@@ -37,7 +38,9 @@ class LocalWorkers:
     """``count`` worker processes joining the coordinator listening on ``endpoint``.
 
     Started on construction; use as a context manager or call :meth:`close`. ``verbose`` passes
-    ``-v`` to the workers (their INFO log lines land in the log files).
+    ``-v`` to the workers (their INFO log lines land in the log files); ``worker_arguments`` are
+    more ``stamp worker`` options (TLS and credentials:
+    :meth:`common.link_security.LinkSecurity.worker_arguments`).
     """
 
     def __init__(
@@ -48,6 +51,7 @@ class LocalWorkers:
         namespace: str = DEFAULT_NAMESPACE,
         log_dir: Path | None = None,
         verbose: bool = False,
+        worker_arguments: Sequence[str] = (),
     ) -> None:
         if count < 0:
             raise ValueError("count must be 0 or more")
@@ -60,7 +64,7 @@ class LocalWorkers:
         self._closed = False
         command = [sys.executable, "-m", "cli", *(["-v"] if verbose else []), "worker",
                    "--connect", endpoint, "--namespace", namespace,
-                   "--parent-pid", str(os.getpid())]
+                   "--parent-pid", str(os.getpid()), *worker_arguments]
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in (str(_ROOT), env.get("PYTHONPATH")) if p)
         # One worker is one core's worth of work: no BLAS thread pools competing with the

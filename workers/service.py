@@ -52,15 +52,18 @@ from collections.abc import Callable, Sequence
 
 import zenoh
 
+from common.link_security import NO_SECURITY, LinkSecurity
 from common.refinement import PROTOCOL_VERSION, RefinementFailure, RefinementResult
 from common.transport import (
     DEFAULT_NAMESPACE,
     MAX_ANSWER_BYTES,
     Keys,
     WorkerHello,
+    check_endpoints,
     check_worker_id,
     new_worker_id,
     session_config,
+    zenoh_message,
 )
 from workers.executor import Executor, JobIdentity, error_result, job_identity
 
@@ -109,18 +112,15 @@ def _answer_info(queries: zenoh.Queryable, key: str, hello: bytes) -> None:
         log.debug("info responder ends: %s", exc)
 
 
-def worker_config(connect: Sequence[str]) -> zenoh.Config:
-    """The worker's zenoh configuration; ``ValueError`` naming the endpoint zenoh refuses."""
+def worker_config(connect: Sequence[str], security: LinkSecurity = NO_SECURITY
+                  ) -> zenoh.Config:
+    """The worker's zenoh configuration; ``ValueError`` naming the endpoint zenoh refuses or
+    the security option that cannot work."""
     if not connect:
         raise ValueError("a worker needs at least one endpoint to connect to")
-    for endpoint in connect:
-        try:
-            session_config(connect=[endpoint])
-        except zenoh.ZError:
-            raise ValueError(
-                f"invalid endpoint {endpoint!r} (expected PROTOCOL/ADDRESS, e.g. tcp/10.0.0.5:7447)"
-            ) from None
-    return session_config(connect=connect, mode="client")
+    check_endpoints(connect)
+    security.check(connect=connect)
+    return session_config(connect=connect, mode="client", security=security)
 
 
 OPEN_RETRY_S = (0.25, 4.0)
@@ -130,18 +130,39 @@ OPEN_RETRY_S = (0.25, 4.0)
 def _open_session(config: zenoh.Config, stop: threading.Event, parent_pid: int | None,
                   connect: Sequence[str]) -> zenoh.Session | None:
     """The worker's session, once an endpoint answers (a worker may start before its
-    coordinator or router); ``None`` if told to stop first."""
-    wait, announced = OPEN_RETRY_S[0], False
+    coordinator or router); ``None`` if told to stop first. Says once why it waits, and again
+    when the reason changes: nobody listens yet, or someone listens and refuses this worker."""
+    wait, said = OPEN_RETRY_S[0], None
     while not stop.is_set() and not _parent_gone(parent_pid):
         try:
             return zenoh.open(config)
         except zenoh.ZError as exc:
-            if not announced:
-                log.warning("no answer at %s yet (%s); retrying", ", ".join(connect), exc)
-                announced = True
+            refusing = [e for e in connect if _something_listens(e)]
+            if refusing and said != "refused":
+                log.error("%s refused this worker: wrong user or password (--user, "
+                          "--password-file), or TLS that does not match (--tls-ca, tls/ or "
+                          "tcp/); retrying", ", ".join(refusing))
+                said = "refused"
+            elif not refusing and said != "silent":
+                log.warning("no answer at %s yet (%s); retrying", ", ".join(connect),
+                            zenoh_message(exc))
+                said = "silent"
         stop.wait(wait)
         wait = min(2 * wait, OPEN_RETRY_S[1])
     return None
+
+
+def _something_listens(endpoint: str, timeout: float = 1.0) -> bool:
+    """Whether a TCP connection to a ``tcp/`` or ``tls/`` endpoint's address is accepted."""
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.split("#")[0].rpartition(":")
+    if proto not in ("tcp", "tls") or not port.isdigit():
+        return False
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
+            return True
+    except OSError:
+        return False
 
 
 def _parent_gone(parent_pid: int | None) -> bool:
@@ -156,6 +177,7 @@ def run_worker(
     stop: threading.Event | None = None,
     parent_pid: int | None = None,
     executor: Executor | None = None,
+    security: LinkSecurity = NO_SECURITY,
 ) -> int:
     """Serve jobs until stopped (see the module docstring); return the exit code (0 stopped).
 
@@ -163,12 +185,13 @@ def run_worker(
     ``worker_id``: default :func:`common.transport.new_worker_id`; ``stop``: set it to stop;
     ``parent_pid``: also stop when this process is no longer our parent (local launchers pass
     their pid, so that workers never outlive them); ``executor``: one already started (the
-    command line starts it before zenoh is loaded), closed on return. SIGTERM/SIGINT handlers
+    command line starts it before zenoh is loaded), closed on return; ``security``: TLS files
+    and credentials (:mod:`common.link_security`). SIGTERM/SIGINT handlers
     are installed only when called from the main thread (and restored on return).
     ``ValueError`` for a bad endpoint, namespace or worker id; exit code 1 when zenoh fails at
     run time or the executor does not start.
     """
-    config = worker_config(connect)
+    config = worker_config(connect, security)
     keys = Keys(namespace)
     worker_id = check_worker_id(worker_id) if worker_id is not None else new_worker_id()
     stop = stop if stop is not None else threading.Event()
@@ -283,9 +306,10 @@ def _serve(session: zenoh.Session, keys: Keys, worker_id: str, hello: bytes, exe
             reader.join(timeout=2.0)
 
 
-def check_options(connect: Sequence[str], namespace: str, worker_id: str | None) -> None:
-    """``ValueError`` naming the first bad endpoint, namespace or worker id."""
-    worker_config(connect)
+def check_options(connect: Sequence[str], namespace: str, worker_id: str | None,
+                  security: LinkSecurity = NO_SECURITY) -> None:
+    """``ValueError`` naming the first bad endpoint, namespace, worker id or security option."""
+    worker_config(connect, security)
     Keys(namespace)
     if worker_id is not None:
         check_worker_id(worker_id)

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from common.link_security import NO_SECURITY, LinkSecurity
 from common.policy_file import policy_to_plain
 from coordinator.policy_export import policy_file
 from coordinator.scheduler import Scheduler
@@ -49,8 +50,8 @@ class Unavailable(RuntimeError):
 @dataclass(frozen=True)
 class ServiceConfig:
     """How the service runs: the database file, zenoh endpoints to listen on (workers connect
-    there) and to connect to (a router), local worker processes, problems solved at once, and
-    where local workers log."""
+    there) and to connect to (a router), local worker processes, problems solved at once,
+    where local workers log, and the links' TLS files and credentials."""
 
     db: Path = Path("stamp.db")
     listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
@@ -59,6 +60,7 @@ class ServiceConfig:
     max_active: int | None = 8
     log_dir: Path | None = None
     namespace: str = "stamp"
+    security: LinkSecurity = NO_SECURITY
 
 
 class Service:
@@ -79,20 +81,22 @@ class Service:
 
     def start(self) -> None:
         """Open the store (``StoreError``), the zenoh session (``EndpointError`` when an
-        endpoint is not one or cannot be bound), start local workers and the scheduler, and
-        restore the stored problems."""
+        endpoint is not one or cannot be bound, ``LinkSecurityError`` for security options that
+        cannot work), start local workers and the scheduler, and restore the stored problems."""
         from common.transport import open_session, warn_if_unanswered
         from coordinator.embedded import local_endpoint
         from coordinator.local_workers import LocalWorkers
         from coordinator.worker_pool import WorkerPool
 
         config = self.config
+        if config.workers:
+            config.security.check_local_workers()
         try:
             self.store = ProblemStore(config.db)
             self.hub = ProblemHub(self.store, on_stored=self._forget)
             self._stack.callback(self.hub.close)
-            session = self._stack.enter_context(open_session(list(config.listen),
-                                                             list(config.connect)))
+            session = self._stack.enter_context(open_session(
+                list(config.listen), list(config.connect), security=config.security))
             timer = warn_if_unanswered(session, config.connect, log)
             if timer is not None:
                 self._stack.callback(timer.cancel)
@@ -101,7 +105,8 @@ class Service:
             if config.workers:
                 self._stack.enter_context(LocalWorkers(
                     local_endpoint(config.listen[0]), config.workers,
-                    namespace=config.namespace, log_dir=config.log_dir))
+                    namespace=config.namespace, log_dir=config.log_dir,
+                    worker_arguments=config.security.worker_arguments()))
             self.scheduler = Scheduler(self.pool, max_active=config.max_active, listener=self.hub)
             self._restore()
             self._thread = threading.Thread(target=self._serve, name="stamp-scheduler",
