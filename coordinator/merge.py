@@ -114,13 +114,18 @@ def merge_result(dag: PolicyDag, model: AbstractModel, lease: Lease, result: Ref
     return Merged(refined_actions=merged, failed=True, facts_at=(current, facts))
 
 
-def choose(candidates: Sequence[DagNode], priority: Callable[[DagNode], float], order: str,
-           rng: random.Random) -> DagNode | None:
-    """The node the next job refines from: the largest ``priority`` (ties: the oldest node)
-    under ``order="pc"``, a uniformly random one under ``"random"``; ``None`` when there is
-    no candidate."""
+def ranked(candidates: Sequence[DagNode], priority: Callable[[DagNode], float]) -> list[DagNode]:
+    """``candidates`` by decreasing ``priority`` (ties: the oldest node first): the order
+    ``order="pc"`` hands them out in."""
+    return sorted(candidates, key=lambda n: (-priority(n), n.id))
+
+
+def choose(candidates: list[DagNode], order: str, rng: random.Random) -> DagNode | None:
+    """Take the node the next job refines from out of ``candidates``: the first (they are
+    :func:`ranked`) under ``order="pc"``, a uniformly random one under ``"random"``; ``None``
+    when there is none left."""
     if not candidates:
         return None
     if order == "random":
-        return rng.choice(list(candidates))
-    return max(candidates, key=lambda n: (priority(n), -n.id))
+        return candidates.pop(rng.randrange(len(candidates)))
+    return candidates.pop(0)

@@ -18,8 +18,7 @@ is linear in the refined actions, never in the number of RTL paths. A node is
 abstract state the outcome leads to, the canonical digest of its concrete state, its depth and
 the steps left; an outcome arriving at an existing key links to that node, so its subtree is
 refined once for every parent. Depth is part of the key, which keeps the graph acyclic (every edge
-goes one level down), so one pass in depth order computes reach probabilities and one pass in
-reverse computes coverage. Failure facts added to a node later change its abstract state, not its
+goes one level down), so reach probabilities flow down in depth order. Failure facts added to a node later change its abstract state, not its
 arrival key: a second arrival at the same place meets the facts already learned.
 
 **Coverage** is the probability that an execution of the policy stays on refined edges until it
@@ -30,7 +29,8 @@ refined ones, so coverage never decreases.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+import heapq
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -84,28 +84,47 @@ ArrivalKey = tuple[int, str, int, int | None]
 
 @dataclass(frozen=True)
 class DagTotals:
-    """The DAG's aggregates (see :meth:`PolicyDag.totals`)."""
+    """The DAG's aggregates (see :meth:`PolicyDag.totals`); ``reach[node.id]`` is a node's reach
+    probability (a view of the DAG's own list: read it before the DAG changes)."""
 
     coverage: float
     goal_probability: float
     refined_paths: int
     total_paths: int
-    reach: dict[int, float]
+    reach: Sequence[float]
 
 
 FrontierValue = Callable[[DagNode], tuple[float, int]]
 """``(goal probability, RTL path count)`` of the unrolled plan below a frontier or replanning
 node."""
 
+OPEN_KINDS = ("frontier", "replanning", "failed")
+"""Kinds whose value comes from the plan below them (:data:`FrontierValue`)."""
+
 
 class PolicyDag:
-    """The refined DAG of one problem (see the module docstring)."""
+    """The refined DAG of one problem (see the module docstring).
+
+    The aggregates are kept as the DAG changes, so that :meth:`totals` costs the open nodes
+    only, not the whole DAG: every node's reach probability and number of root paths, and
+    their sums over goal leaves and over all leaves. Refining a node adds its reach to its
+    children's; a child that already existed (a merge) passes the increase on to everything
+    below it, in depth order. Kinds change only through :meth:`set_kind` (and :meth:`refine`).
+    """
 
     def __init__(self, root_abstract: int, root_concrete: ConcreteState, steps_left: int | None,
                  plan_id: int, kind: NodeKind, action: int | None) -> None:
         self.nodes: list[DagNode] = []
         self._index: dict[ArrivalKey, DagNode] = {}
+        self._reach: list[float] = []
+        self._paths: list[int] = []
+        self._open: dict[int, DagNode] = {}
+        self._frontier: dict[int, DagNode] = {}
+        self._goal_reach = 0.0
+        self._goal_paths = 0
+        self._leaf_paths = 0
         self.root = self._add(root_abstract, root_concrete, 0, steps_left, plan_id, kind, action)
+        self._add_reach(self.root, 1.0, 1)
         self.merges = 0
         """Outcomes that arrived at an existing node (structure refined once, used twice)."""
 
@@ -113,13 +132,69 @@ class PolicyDag:
              plan_id: int, kind: NodeKind, action: int | None) -> DagNode:
         node = DagNode(len(self.nodes), abstract, concrete, depth, steps_left, plan_id, kind, action)
         self.nodes.append(node)
+        self._reach.append(0.0)
+        self._paths.append(0)
         self._index[(abstract, concrete.digest(), depth, steps_left)] = node
+        self._enter(node)
         return node
 
     def find(self, abstract: int, concrete: ConcreteState, depth: int,
              steps_left: int | None) -> DagNode | None:
         """The node with this arrival key, if any."""
         return self._index.get((abstract, concrete.digest(), depth, steps_left))
+
+    # -- kinds and the aggregates ----------------------------------------------------------------
+
+    def set_kind(self, node: DagNode, kind: NodeKind) -> None:
+        """Change ``node``'s kind (the aggregates follow)."""
+        if kind == node.kind:
+            return
+        self._leave(node)
+        node.kind = kind
+        self._enter(node)
+
+    def _enter(self, node: DagNode) -> None:
+        if node.kind in OPEN_KINDS:
+            self._open[node.id] = node
+            if node.kind == "frontier":
+                self._frontier[node.id] = node
+        self._count(node, self._reach[node.id], self._paths[node.id])
+
+    def _leave(self, node: DagNode) -> None:
+        self._open.pop(node.id, None)
+        self._frontier.pop(node.id, None)
+        self._count(node, -self._reach[node.id], -self._paths[node.id])
+
+    def _count(self, node: DagNode, reach: float, paths: int) -> None:
+        """Add a leaf's share of ``reach`` and ``paths`` to the sums (other kinds: nothing)."""
+        if node.kind in LEAF_KINDS:
+            self._leaf_paths += paths
+            if node.kind == "goal":
+                self._goal_reach += reach
+                self._goal_paths += paths
+
+    def _add_reach(self, start: DagNode, reach: float, paths: int) -> None:
+        """``start`` is reached with ``reach`` more probability along ``paths`` more root paths:
+        so is everything below it, in proportion (one pass in depth order)."""
+        pending = {start.id: [reach, paths]}
+        queue = [(start.depth, start.id)]
+        while queue:
+            _, node_id = heapq.heappop(queue)
+            more_reach, more_paths = pending.pop(node_id)
+            node = self.nodes[node_id]
+            self._reach[node_id] += more_reach
+            self._paths[node_id] += more_paths
+            self._count(node, more_reach, more_paths)
+            for outcome, child in node.edge.children if node.edge is not None else ():
+                share = pending.get(child.id)
+                if share is None:
+                    pending[child.id] = [more_reach * outcome.probability, more_paths]
+                    heapq.heappush(queue, (child.depth, child.id))
+                else:
+                    share[0] += more_reach * outcome.probability
+                    share[1] += more_paths
+
+    # -- growing ---------------------------------------------------------------------------------
 
     def refine(
         self,
@@ -148,50 +223,30 @@ class PolicyDag:
             child.parents.append((node, outcome.probability))
             children.append(child)
         node.edge = RefinedEdge(concretization, tuple(zip(outcomes, children)), job_id)
-        node.kind = "refined"
+        self.set_kind(node, "refined")
+        reach, paths = self._reach[node.id], self._paths[node.id]
+        for outcome, child in zip(outcomes, children):
+            self._add_reach(child, reach * outcome.probability, paths)
         return children
 
     def in_depth_order(self) -> list[DagNode]:
         """Nodes sorted by depth (a topological order: every edge goes one level down)."""
         return sorted(self.nodes, key=lambda n: n.depth)
 
-    def frontier(self) -> Iterator[DagNode]:
-        """Nodes whose action waits for refinement."""
-        return (n for n in self.nodes if n.kind == "frontier")
+    def frontier(self) -> list[DagNode]:
+        """Nodes whose action waits for refinement, oldest first."""
+        return sorted(self._frontier.values(), key=lambda n: n.id)
 
     def totals(self, frontier_value: FrontierValue) -> DagTotals:
         """Coverage, goal probability of the current policy, refined and total RTL path counts,
-        and every node's reach probability."""
-        order = self.in_depth_order()
-        reach = {n.id: 0.0 for n in order}
-        reach[self.root.id] = 1.0
-        for n in order:
-            if n.edge is not None:
-                for outcome, child in n.edge.children:
-                    reach[child.id] += reach[n.id] * outcome.probability
-        cover: dict[int, float] = {}
-        value: dict[int, float] = {}
-        refined_paths: dict[int, int] = {}
-        paths: dict[int, int] = {}
-        for n in reversed(order):
-            if n.edge is not None:
-                cover[n.id] = sum(o.probability * cover[c.id] for o, c in n.edge.children)
-                value[n.id] = sum(o.probability * value[c.id] for o, c in n.edge.children)
-                refined_paths[n.id] = sum(refined_paths[c.id] for _, c in n.edge.children)
-                paths[n.id] = sum(paths[c.id] for _, c in n.edge.children)
-            elif n.kind in LEAF_KINDS:
-                goal = n.kind == "goal"
-                cover[n.id] = value[n.id] = 1.0 if goal else 0.0
-                refined_paths[n.id] = 1 if goal else 0
-                paths[n.id] = 1
-            else:
-                probability, count = frontier_value(n)
-                cover[n.id] = 0.0
-                value[n.id] = probability
-                refined_paths[n.id] = 0
-                paths[n.id] = count
-        r = self.root.id
-        return DagTotals(cover[r], value[r], refined_paths[r], paths[r], reach)
+        and every node's reach probability; ``frontier_value`` values the open nodes."""
+        open_value, open_paths = 0.0, 0
+        for node in self._open.values():
+            probability, count = frontier_value(node)
+            open_value += self._reach[node.id] * probability
+            open_paths += self._paths[node.id] * count
+        return DagTotals(self._goal_reach, self._goal_reach + open_value, self._goal_paths,
+                         self._leaf_paths + open_paths, self._reach)
 
     def refined_edges(self) -> int:
         return sum(1 for n in self.nodes if n.edge is not None)

@@ -33,6 +33,7 @@ and takes up to its share of them (:meth:`~SolveState.jobs`).
 
 from __future__ import annotations
 
+import itertools
 import logging
 import random
 import time
@@ -44,7 +45,7 @@ from common.problem import ProblemInstance
 from common.refinement import Budget, PathStep, RefinementJob
 from coordinator.abstract_model import AbstractModel
 from coordinator.events import JobDone, JobLost
-from coordinator.merge import Lease, choose, merge_result
+from coordinator.merge import Lease, choose, merge_result, ranked
 from coordinator.plan_eval import PathStepRef, PlanEvaluator
 from coordinator.planner import BackgroundPlanner, PlanReady
 from coordinator.policy_dag import DagNode, DagTotals, NodeKind, PolicyDag
@@ -279,10 +280,12 @@ class SolveState:
             if node.lease is None and self._frontier_value(node)[0] > 0.0:
                 yield node
 
-    def demand(self) -> int:
+    def demand(self, limit: int | None = None) -> int:
         """How many jobs this solve could use now (one per unleased frontier node that can
-        still reach the goal)."""
-        return sum(1 for _ in self._candidates()) if self.refining else 0
+        still reach the goal), counted up to ``limit``."""
+        if not self.refining:
+            return 0
+        return sum(1 for _ in itertools.islice(self._candidates(), limit))
 
     def _priority(self, node: DagNode, reach: dict[int, float]) -> float:
         ev = self._evaluator(node.plan_id).evaluate(node.abstract, node.steps_left,
@@ -293,11 +296,13 @@ class SolveState:
         """Up to ``capacity`` new jobs, each leased to its node (see the module docstring); the
         caller sends them, or gives back the ones it could not send (:meth:`release`)."""
         out: list[RefinementJob] = []
+        candidates = list(self._candidates()) if self.refining else []
+        if candidates and self.options.order == "pc":
+            # Priorities do not change while jobs are handed out: best first, once.
+            reach = self.totals().reach
+            candidates = ranked(candidates, lambda n: self._priority(n, reach))
         while self.refining and len(out) < capacity:
-            candidates = list(self._candidates())
-            reach = self.totals().reach if candidates and self.options.order == "pc" else {}
-            node = choose(candidates, lambda n: self._priority(n, reach), self.options.order,
-                          self.rng)
+            node = choose(candidates, self.options.order, self.rng)
             if node is None:
                 break
             explore = min(0.5, self.options.explore * node.failures)
@@ -316,8 +321,6 @@ class SolveState:
             self.leases[job.job_id] = Lease(job, node, path)
             self.stats.jobs_submitted += 1
             out.append(job)
-        if out:
-            self._changed()
         return out
 
     def release(self, job: RefinementJob) -> None:
@@ -326,7 +329,6 @@ class SolveState:
         if lease is not None:
             lease.node.lease = None
             self.stats.jobs_submitted -= 1
-            self._changed()
 
     def warm_up_job(self, worker_id: str) -> RefinementJob:
         """A job of no steps that makes a worker build this problem's world now (answers to it
@@ -376,7 +378,7 @@ class SolveState:
                            f"{task.actions[node.action].name if node.action is not None else '-'}"
                            f" after {node.failures} failed refinements")
             prg = self.prg.add(node.id, node.abstract, edge)
-            node.kind = "replanning"
+            self.dag.set_kind(node, "replanning")
             self.planner.explore(prg.id, node.id, node.abstract, node.steps_left, action,
                                  self._deadline())
             self.stats.explorations += 1
@@ -387,7 +389,7 @@ class SolveState:
     def _replan(self, node: DagNode, edge: PrgEdge) -> None:
         assert self.planner is not None
         prg = self.prg.add(node.id, node.abstract, edge)
-        node.kind = "replanning"
+        self.dag.set_kind(node, "replanning")
         self.planner.replan(prg.id, node.id, node.abstract, node.steps_left, self._deadline())
         self.stats.replans += 1
         self._changed()
@@ -402,19 +404,21 @@ class SolveState:
         prg = self.prg.nodes[ready.request.prg_id]
         if ready.plan is None:
             log.warning("replanning at node %d failed: %s", node.id, ready.error)
-            node.kind, node.failures, node.estimate = "frontier", node.failures + 1, None
+            node.failures, node.estimate = node.failures + 1, None
+            self.dag.set_kind(node, "frontier")
             return
         prg.plan = ready.plan
         node.estimate = None
         if ready.request.action is not None and ready.plan.goal_probability <= 0.0:
             # An exploration step that leads nowhere: keep the node's plan.
-            node.kind = "frontier"
+            self.dag.set_kind(node, "frontier")
             return
         node.plan_id = prg.id
         kind, action = self._classify(node.abstract, node.depth, node.steps_left, prg.id)
-        node.kind, node.action = kind, action
         if kind == "frontier" and ready.plan.goal_probability <= 0.0:
-            node.kind, node.action = "dead_end", None
+            kind, action = "dead_end", None
+        node.action = action
+        self.dag.set_kind(node, kind)
 
     def _graft_root(self, ready: PlanReady) -> None:
         if ready.plan is None:
@@ -487,7 +491,7 @@ class SolveState:
         log.warning("job %s crashed worker %s's executor (%d of %d for node %d): %s",
                     result.job_id, worker_id, len(node.crashed_on), MAX_CRASHES, node.id, reason)
         if len(node.crashed_on) >= MAX_CRASHES:
-            node.kind = "failed"
+            self.dag.set_kind(node, "failed")
             node.reason = (f"its refinement crashed workers {MAX_CRASHES} times "
                            f"({', '.join(node.crashed_on)}); the last: {reason}")
             self.stats.failed_nodes.append({"node": node.id, "reason": node.reason})
@@ -517,7 +521,7 @@ class SolveState:
         failure = result.failure
         edge = PrgEdge(node.plan_id, result.job_id, failure.depth, facts, failure.reason)
         if self.options.abstraction == "lazy":
-            node.kind = "replanning"
+            self.dag.set_kind(node, "replanning")
             self._deferred.append((node, edge))
         else:
             self._replan(node, edge)
