@@ -337,7 +337,7 @@ class RefinementJob:
         """``params`` as a dict."""
         return dict(self.params)
 
-    def to_plain(self) -> dict:
+    def to_plain(self, *, scene: bool = True) -> dict:
         return {
             "v": self.version,
             "kind": "refinement-job",
@@ -348,7 +348,7 @@ class RefinementJob:
             "domain": self.domain,
             "params": _plain_params(self.params_dict),
             "scene_digest": self.scene_digest,
-            "scene": None if self.scene is None else self.scene.to_plain(),
+            "scene": None if self.scene is None or not scene else self.scene.to_plain(),
             "start": self.start.to_plain(),
             "steps": [s.to_plain() for s in self.steps],
             "seed": self.seed,
@@ -392,8 +392,14 @@ class RefinementJob:
         """The same job naming its scene by digest only (for a worker that holds it)."""
         return replace(self, scene=None)
 
-    def to_msgpack(self) -> bytes:
-        return msgpack.packb(self.to_plain(), use_bin_type=True)
+    def to_msgpack(self, *, reply_to: str | None = None, scene: bool = True) -> bytes:
+        """The wire form; ``reply_to`` (if given) instead of the job's own, and without the
+        scene (named by digest only) when ``scene`` is false: what :meth:`without_scene` would
+        send, without building another job."""
+        plain = self.to_plain(scene=scene)
+        if reply_to is not None:
+            plain["reply_to"] = reply_to
+        return msgpack.packb(plain, use_bin_type=True)
 
     @classmethod
     def from_msgpack(cls, payload: bytes) -> RefinementJob:

@@ -64,6 +64,8 @@ class Dispatcher(Protocol):
 
     def workers(self) -> list[Any]: ...
 
+    def worker_count(self) -> int: ...
+
 
 @dataclass(eq=False)
 class Problem:
@@ -274,7 +276,8 @@ class Scheduler:
         if not idle:
             return
         refining = [p for p in self._active if p.state.refining]
-        demand = {p.id: self._guarded(p, p.state.demand) or 0 for p in refining}
+        demand = {p.id: self._guarded(p, lambda p=p: p.state.demand(idle)) or 0
+                  for p in refining}
         share = fair_share(refining, demand, idle)
         for problem in refining:
             if share.get(problem.id):
@@ -306,7 +309,7 @@ class Scheduler:
                 break
 
     def _publish(self) -> list[tuple[Problem, CoverageSnapshot]]:
-        workers = len(self.dispatcher.workers())
+        workers = self.dispatcher.worker_count()
         out = []
         for problem in self._active:
             snap = self._guarded(problem, lambda p=problem: p.state.publish(workers))

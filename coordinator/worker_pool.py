@@ -41,7 +41,7 @@ import queue
 import secrets
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Literal, Self
 
 import zenoh
@@ -136,8 +136,12 @@ class _Worker:
 
     @property
     def idle(self) -> bool:
+        return self.is_idle(time.monotonic())
+
+    def is_idle(self, now: float) -> bool:
+        """Whether it can take a job at monotonic time ``now``."""
         return (self.lease is None and self.overdue is None and not self.elsewhere
-                and time.monotonic() >= self.refused_until)
+                and now >= self.refused_until)
 
     def end_lease(self) -> None:
         """Count the lease's time as busy and drop it."""
@@ -207,10 +211,16 @@ class WorkerPool:
         self._check_open()
         self._drain()
         key = (job.job_id, job.attempt)
-        if any(w.lease and (w.lease.job.job_id, w.lease.job.attempt) == key
-               for w in self._workers.values()):
-            raise ValueError(f"job {job.job_id} attempt {job.attempt} is already in flight")
-        candidates = [w for w in self._workers.values() if w.idle and _speaks_our_protocol(w.info)]
+        now = time.monotonic()
+        candidates = []
+        for w in self._workers.values():
+            lease = w.lease
+            if lease is not None:
+                if (lease.job.job_id, lease.job.attempt) == key:
+                    raise ValueError(f"job {job.job_id} attempt {job.attempt} is already in "
+                                     "flight")
+            elif w.is_idle(now) and _speaks_our_protocol(w.info):
+                candidates.append(w)
         if worker_id is not None:
             candidates = [w for w in candidates if w.info.worker_id == worker_id]
         elif avoid and any(w.info.worker_id not in avoid and _speaks_our_protocol(w.info)
@@ -222,8 +232,7 @@ class WorkerPool:
         chosen = min(candidates, key=lambda w: (digest not in w.info.scenes,
                                                 w.last_problem != job.problem_key, w.idle_since))
         target = chosen.info.worker_id
-        wire = job.without_scene() if digest in chosen.info.scenes else job
-        self._send(target, wire)
+        self._send(target, job, scene=digest not in chosen.info.scenes)
         sent_at = time.time()
         chosen.lease = _Lease(job, sent_at, time.monotonic() + job.budget.max_time + self.grace)
         chosen.last_problem = job.problem_key
@@ -233,10 +242,11 @@ class WorkerPool:
         log.debug("job %s (attempt %d) sent to %s", job.job_id, job.attempt, target)
         return target
 
-    def _send(self, worker_id: str, job: RefinementJob) -> None:
-        """Put ``job`` on the worker's job key, answerable to this pool."""
-        job = replace(job, reply_to=self.coordinator_id)
-        self._session.put(self._keys.job(worker_id), job.to_msgpack(),
+    def _send(self, worker_id: str, job: RefinementJob, *, scene: bool = True) -> None:
+        """Put ``job`` on the worker's job key, answerable to this pool (``scene``: with the
+        scene, else naming it by digest)."""
+        self._session.put(self._keys.job(worker_id),
+                          job.to_msgpack(reply_to=self.coordinator_id, scene=scene),
                           congestion_control=zenoh.CongestionControl.BLOCK)
 
     def wake(self) -> None:
@@ -272,7 +282,12 @@ class WorkerPool:
     def idle_workers(self) -> list[str]:
         """Ids of the workers that can take a job now (as of the last :meth:`events` or
         :meth:`submit`)."""
-        return [w.info.worker_id for w in self._workers.values() if w.idle]
+        now = time.monotonic()
+        return [w.info.worker_id for w in self._workers.values() if w.is_idle(now)]
+
+    def worker_count(self) -> int:
+        """How many workers the pool knows (what :meth:`workers` would list, without copies)."""
+        return len(self._workers)
 
     def workers(self) -> list[WorkerInfo]:
         """Every known worker, in joining order (copies: changing them changes nothing)."""

@@ -169,6 +169,9 @@ class FakeDispatcher:
     def workers(self) -> list[str]:
         return [f"w{i}" for i in range(self.workers_count)]
 
+    def worker_count(self) -> int:
+        return self.workers_count
+
     def idle_workers(self) -> list[str]:
         busy = {w for w, _ in self.in_flight.values()}
         return [w for w in self.workers() if w not in busy]
