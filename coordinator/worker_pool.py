@@ -25,7 +25,10 @@ Semantics:
 - a result is *fresh* when it answers the job its worker holds, else ``stale=True`` (a job
   already declared lost, a result from a worker the pool does not know): the coordinator merges
   results idempotently by ``(job_id, attempt)`` or drops them. A job may thus run more than once;
-- results that do not decode (malformed, another protocol version) are logged and dropped.
+- results that do not decode (malformed, another protocol version) are logged and dropped;
+- a roll call every :data:`ROLL_CALL_S` (a liveliness query of the worker tokens) adds any
+  worker the pool missed: a router still tearing down a cut-off worker's old session has been
+  seen not to announce that worker's token when it came back.
 
 The events are those of :mod:`coordinator.events` (:class:`JobDone`, :class:`JobLost`,
 :class:`WorkerJoined`, :class:`WorkerLeft`), which the coordinator's loop reads from any
@@ -72,6 +75,9 @@ DEFAULT_GRACE_S = 10.0
 pool declares it lost. Dead and stopped workers are found sooner, by their liveliness token."""
 INFO_TIMEOUT_S = 10.0
 """How long the pool waits for a worker's answer to its info query."""
+ROLL_CALL_S = 5.0
+"""How often the pool asks the network which worker tokens exist (:meth:`WorkerPool._roll_call`):
+a worker whose join announcement was lost is found this way."""
 BUSY_BACKOFF_S = 1.0
 """How long a worker that answered ``busy`` is not offered a job (unless its ``busy`` token
 for the other coordinator goes first)."""
@@ -176,6 +182,10 @@ class WorkerPool:
         self._pending: list[PoolEvent] = []
         self._woken = False
         self._closed = False
+        self._roll_called = time.monotonic()
+        self._left: dict[str, float] = {}
+        """When each worker that left was seen leaving (monotonic): a roll call answered from
+        before that does not bring it back."""
         inbox = self._inbox  # the callbacks hold the queue only, never the pool
         self._results = session.declare_subscriber(
             self._keys.results_for(self.coordinator_id),
@@ -262,13 +272,15 @@ class WorkerPool:
         while True:
             self._drain()
             self._expire()
+            self._roll_call()
             if self._pending or self._woken:
                 self._woken = False
                 return self._take_pending()
             now = time.monotonic()
             if now >= end:
                 return []
-            wake = min([end] + [w.lease.deadline for w in self._workers.values() if w.lease])
+            wake = min([end, self._roll_called + ROLL_CALL_S]
+                       + [w.lease.deadline for w in self._workers.values() if w.lease])
             try:
                 item = self._inbox.get(timeout=max(wake - now, 0.0))
             except queue.Empty:
@@ -336,6 +348,8 @@ class WorkerPool:
             self._on_result(item[1], item[2])
         elif kind == "info":
             self._on_info(item[1], item[2])
+        elif kind == "present":
+            self._on_present(item[1], item[2])
 
     def _on_liveliness(self, key: str, sample_kind: zenoh.SampleKind) -> None:
         worker_id = self._keys.worker_id_in(key, "workers")
@@ -357,10 +371,42 @@ class WorkerPool:
         worker = self._workers.pop(worker_id, None)
         if worker is None:
             return
+        self._left[worker_id] = time.monotonic()
         if worker.lease is not None:
             self._pending.append(JobLost(worker_id, worker.lease.job, "its worker left"))
         self._pending.append(WorkerLeft(worker_id))
         log.info("worker %s left", worker_id)
+
+    def _roll_call(self) -> None:
+        """Every :data:`ROLL_CALL_S`: ask which worker tokens exist (answers: ``present``)."""
+        now = time.monotonic()
+        if now < self._roll_called + ROLL_CALL_S:
+            return
+        self._roll_called = now
+        inbox = self._inbox
+
+        def on_reply(reply: zenoh.Reply) -> None:
+            sample = reply.ok
+            if sample is not None:
+                inbox.put(("present", str(sample.key_expr), now))
+
+        try:
+            self._session.liveliness().get(self._keys.all_workers, on_reply,
+                                           timeout=ROLL_CALL_S)
+        except zenoh.ZError as exc:
+            log.debug("roll call: %s", exc)
+
+    def _on_present(self, key: str, asked_at: float) -> None:
+        """A roll call's answer: a worker the pool does not know joins (unless it was seen
+        leaving after the question was asked)."""
+        worker_id = self._keys.worker_id_in(key, "workers")
+        if worker_id is None or worker_id in self._workers:
+            return
+        if self._left.get(worker_id, -1.0) >= asked_at:
+            return
+        log.warning("worker %s was missed: its token exists but its join was never announced",
+                    worker_id)
+        self._on_liveliness(key, zenoh.SampleKind.PUT)
 
     def _on_busy(self, key: str, sample_kind: zenoh.SampleKind) -> None:
         """A worker began or ended a job of some coordinator: one of another coordinator makes

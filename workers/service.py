@@ -30,6 +30,14 @@ does not hold, without carrying it, is answered ``missing-scene`` (the coordinat
 with the scene). Every answer lists the scenes the worker holds; one larger than
 :data:`MAX_ANSWER_BYTES` is replaced by a ``worker error`` that says so.
 
+Losing the link. When the session's last link closes (the network went away for longer than
+the lease, or the coordinator or router stopped), the worker drops that session and opens a new
+one, which waits until an endpoint answers and joins again with a new zenoh id. zenoh would
+reconnect the old session by itself, but under the same id, and a router still tearing down
+that id's old transport (a send to the dead link can hang) may then never route the worker's
+declarations: the worker would be connected and invisible. The old session is closed in the
+background, for at most :data:`CLOSE_LOST_S`.
+
 Stopping: SIGTERM or SIGINT (when :func:`run_worker` runs in the main thread), the ``stop`` event,
 or the ``parent_pid`` process going away. The job in progress is abandoned (the coordinator sees
 the liveliness token go and reports it lost), the session is closed, the exit code is 0.
@@ -70,7 +78,9 @@ from workers.executor import Executor, JobIdentity, error_result, job_identity
 log = logging.getLogger(__name__)
 
 POLL_S = 0.25
-"""How often the idle main loop looks at the stop event and the parent process."""
+"""How often the idle main loop looks at the stop event, the parent process and the link."""
+CLOSE_LOST_S = 2.0
+"""Seconds a lost session gets to close before the worker goes on without waiting for it."""
 EXIT_OK, EXIT_ERROR = 0, 1
 
 
@@ -212,16 +222,26 @@ def run_worker(
         executor = Executor()
         executor.start()  # it imports the simulator while the session opens
     try:
-        session = _open_session(config, stop, parent_pid, connect)
-        if session is None:
-            return EXIT_OK
-        with session:
-            refiners = executor.ready()
-            if stop.is_set():
+        hello = None
+        while True:
+            session = _open_session(config, stop, parent_pid, connect)
+            if session is None:
                 return EXIT_OK
-            hello = WorkerHello(worker_id, socket.gethostname(), os.getpid(), refiners,
-                                PROTOCOL_VERSION, started_at).to_msgpack()
-            _serve(session, keys, worker_id, hello, executor, stop, busy, parent_pid)
+            lost = False
+            try:
+                if hello is None:
+                    refiners = executor.ready()
+                    hello = WorkerHello(worker_id, socket.gethostname(), os.getpid(), refiners,
+                                        PROTOCOL_VERSION, started_at).to_msgpack()
+                if stop.is_set():
+                    return EXIT_OK
+                lost = _serve(session, keys, worker_id, hello, executor, stop, busy, parent_pid)
+            finally:
+                _close(session, worker_id, wait=None if not lost else CLOSE_LOST_S)
+            if not lost:
+                break
+            log.warning("worker %s: lost its link to %s; joining again with a new session",
+                        worker_id, ", ".join(connect))
     except zenoh.ZError as exc:
         log.error("worker %s: zenoh: %s", worker_id, exc)
         return EXIT_ERROR
@@ -236,9 +256,28 @@ def run_worker(
     return EXIT_OK
 
 
+def _close(session: zenoh.Session, worker_id: str, wait: float | None) -> None:
+    """Close ``session``; with ``wait`` (a lost session, whose close may hang on a dead link),
+    in a background thread given that many seconds."""
+    if wait is None:
+        session.close()
+        return
+    closer = threading.Thread(target=session.close, name="close-lost-session", daemon=True)
+    closer.start()
+    closer.join(wait)
+    if closer.is_alive():
+        log.info("worker %s: the lost session is still closing; going on without it", worker_id)
+
+
+def _linked(session: zenoh.Session) -> bool:
+    """Whether the session has a link to anyone (a router, or a coordinator as a peer)."""
+    return bool(session.info.links())
+
+
 def _serve(session: zenoh.Session, keys: Keys, worker_id: str, hello: bytes, executor: Executor,
-           stop: threading.Event, busy: threading.Event, parent_pid: int | None) -> None:
-    """The worker's declarations and main loop, on an open session."""
+           stop: threading.Event, busy: threading.Event, parent_pid: int | None) -> bool:
+    """The worker's declarations and main loop, on an open session; ``True`` when it returns
+    because the session lost its last link (see the module docstring), else ``False``."""
     inbox: queue.Queue[tuple[JobIdentity, bytes] | None] = queue.Queue()
     holding = threading.Event()
 
@@ -270,6 +309,7 @@ def _serve(session: zenoh.Session, keys: Keys, worker_id: str, hello: bytes, exe
         reader.start()
     token = session.liveliness().declare_token(keys.worker(worker_id))
     log.info("worker %s: serving %s", worker_id, keys.job(worker_id))
+    lost = False
     try:
         while not stop.is_set():
             if _parent_gone(parent_pid):
@@ -278,6 +318,9 @@ def _serve(session: zenoh.Session, keys: Keys, worker_id: str, hello: bytes, exe
             try:
                 taken = inbox.get(timeout=POLL_S)
             except queue.Empty:
+                if not _linked(session):
+                    lost = True
+                    break
                 continue
             if taken is None:  # the channel closed under us
                 break
@@ -290,20 +333,22 @@ def _serve(session: zenoh.Session, keys: Keys, worker_id: str, hello: bytes, exe
                                       identity.max_time)
             finally:
                 busy.clear()
-            try:
-                if result is not None:
-                    answer(identity, result)
-            finally:
-                held.undeclare()
-                holding.clear()
+            # Free before answering: the coordinator may send the next job the moment it has
+            # the answer, and that job must not meet a worker that still says it is busy.
+            holding.clear()
+            held.undeclare()
+            if result is not None:
+                answer(identity, result)
     except _Abandon:
         log.info("worker %s: abandoned the job in progress", worker_id)
     finally:
-        token.undeclare()
-        jobs.undeclare()
-        info.undeclare()
-        for reader in readers:
-            reader.join(timeout=2.0)
+        if not lost:  # a lost session's declarations go with it
+            token.undeclare()
+            jobs.undeclare()
+            info.undeclare()
+            for reader in readers:
+                reader.join(timeout=2.0)
+    return lost
 
 
 def check_options(connect: Sequence[str], namespace: str, worker_id: str | None,

@@ -140,13 +140,16 @@ def _stop(process: subprocess.Popen) -> None:
 
 
 def _wait_for(path: Path, pattern: str, count: int = 1, timeout: float = 60.0) -> None:
+    """Until ``pattern`` is in the log ``path`` ``count`` times; else fail with every log of
+    the test's directory (a host's log says why it did not rejoin)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if len(re.findall(pattern, path.read_text())) >= count:
             return
         time.sleep(0.2)
-    raise AssertionError(f"no {count} x {pattern!r} in {path.name} after {timeout} s:\n"
-                         f"{path.read_text()[-3000:]}")
+    logs = "\n".join(f"--- {log.name}:\n{log.read_text()[-2500:]}"
+                     for log in sorted(path.parent.glob("*.log")))
+    raise AssertionError(f"no {count} x {pattern!r} in {path.name} after {timeout} s:\n{logs}")
 
 
 @pytest.mark.parametrize("secure", [False, True], ids=["tcp", "tls-and-password"])

@@ -352,3 +352,52 @@ def test_an_answer_over_the_size_limit_is_not_read_and_its_job_is_lost(cluster, 
     lost = cluster.events.wait_for(lambda e: isinstance(e, JobLost) and e.job == job)
     assert lost.reason.startswith("its answer was ") and "over the limit of 1000" in lost.reason
     assert worker_id in cluster.pool.idle_workers()
+
+
+def test_a_worker_whose_coordinator_goes_away_joins_the_next_one_with_a_new_session(tmp_path):
+    """The coordinator's session closes and another listens at the same endpoint: the worker,
+    whose only link closed, drops its session for a new one and serves the new coordinator."""
+    import zenoh
+
+    from common.transport import session_config
+    from coordinator.worker_pool import WorkerPool
+    from tests.transport.conftest import EventStream
+
+    endpoint = free_tcp_endpoint()
+    with LocalWorkers(endpoint, 1, log_dir=tmp_path, verbose=True):
+        for round_ in (1, 2):
+            with zenoh.open(session_config(listen=[endpoint])) as session, \
+                    WorkerPool(session) as pool:
+                events = EventStream(pool)
+                worker_id = events.wait_for(lambda e: isinstance(e, WorkerJoined), 20.0).worker_id
+                assert pool.submit(example_job(f"round-{round_}"), worker_id=worker_id)
+                done = events.done(f"round-{round_}", timeout=20.0)[f"round-{round_}"]
+                assert done.result.status == "refined"
+    log_text = "".join(p.read_text() for p in tmp_path.glob("*.log"))
+    assert log_text.count("joining again with a new session") == 1, log_text[-2000:]
+
+
+def test_a_worker_whose_join_was_never_announced_is_found_by_the_roll_call(tmp_path, monkeypatch,
+                                                                           caplog):
+    """The pool hears no liveliness announcement at all (its subscriber is gone, as when a
+    router fails to pass a token on): the roll call still finds the worker, which then works."""
+    import zenoh
+
+    from common.transport import session_config
+    from coordinator import worker_pool
+    from tests.transport.conftest import EventStream
+
+    monkeypatch.setattr(worker_pool, "ROLL_CALL_S", 0.5)
+    endpoint = free_tcp_endpoint()
+    with zenoh.open(session_config(listen=[endpoint])) as session, \
+            worker_pool.WorkerPool(session) as pool:
+        pool._liveliness.undeclare()
+        events = EventStream(pool)
+        with LocalWorkers(endpoint, 1, log_dir=tmp_path), caplog.at_level(logging.WARNING):
+            worker_id = events.wait_for(lambda e: isinstance(e, WorkerJoined), 20.0).worker_id
+            assert f"worker {worker_id} was missed" in caplog.text
+            assert pool.submit(example_job("roll-called"), worker_id=worker_id)
+            assert events.done("roll-called", timeout=20.0)["roll-called"].result.status \
+                == "refined"
+            assert [e for e in events.history if isinstance(e, WorkerJoined)] \
+                == [WorkerJoined(worker_id)]
