@@ -12,8 +12,9 @@ leased to another job), so the merge stops there, and so do the job's failure fa
 
 from __future__ import annotations
 
+import heapq
 import random
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 from common.refinement import RefinementJob, RefinementResult
@@ -114,18 +115,31 @@ def merge_result(dag: PolicyDag, model: AbstractModel, lease: Lease, result: Ref
     return Merged(refined_actions=merged, failed=True, facts_at=(current, facts))
 
 
-def ranked(candidates: Sequence[DagNode], priority: Callable[[DagNode], float]) -> list[DagNode]:
-    """``candidates`` by decreasing ``priority`` (ties: the oldest node first): the order
-    ``order="pc"`` hands them out in."""
-    return sorted(candidates, key=lambda n: (-priority(n), n.id))
+class Candidates:
+    """The frontier nodes one turn's jobs are taken from, in the order ``order`` hands them out:
+    under ``"pc"`` the largest ``priority`` first (ties: the oldest node), from a heap, so that
+    taking a few of many costs little; under ``"random"`` uniformly at random, from the nodes
+    in id order (so that a seed gives the same choices)."""
+
+    def __init__(self, nodes: Iterable[DagNode], order: str,
+                 priority: Callable[[DagNode], float] | None = None) -> None:
+        self.order = order
+        if order == "random":
+            self._nodes = sorted(nodes, key=lambda n: n.id)
+        else:
+            assert priority is not None, "p/c order needs priorities"
+            self._heap = [(-priority(n), n.id, n) for n in nodes]
+            heapq.heapify(self._heap)
+
+    def __len__(self) -> int:
+        return len(self._nodes) if self.order == "random" else len(self._heap)
 
 
-def choose(candidates: list[DagNode], order: str, rng: random.Random) -> DagNode | None:
-    """Take the node the next job refines from out of ``candidates``: the first (they are
-    :func:`ranked`) under ``order="pc"``, a uniformly random one under ``"random"``; ``None``
-    when there is none left."""
-    if not candidates:
+def choose(candidates: Candidates, rng: random.Random) -> DagNode | None:
+    """Take the node the next job refines from out of ``candidates`` (see :class:`Candidates`);
+    ``None`` when there is none left."""
+    if not len(candidates):
         return None
-    if order == "random":
-        return candidates.pop(rng.randrange(len(candidates)))
-    return candidates.pop(0)
+    if candidates.order == "random":
+        return candidates._nodes.pop(rng.randrange(len(candidates._nodes)))
+    return heapq.heappop(candidates._heap)[2]

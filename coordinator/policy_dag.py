@@ -30,7 +30,7 @@ refined ones, so coverage never decreases.
 from __future__ import annotations
 
 import heapq
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -120,6 +120,7 @@ class PolicyDag:
         self._paths: list[int] = []
         self._open: dict[int, DagNode] = {}
         self._frontier: dict[int, DagNode] = {}
+        self._values: dict[int, tuple[float, int]] = {}
         self._goal_reach = 0.0
         self._goal_paths = 0
         self._leaf_paths = 0
@@ -161,6 +162,7 @@ class PolicyDag:
         self._count(node, self._reach[node.id], self._paths[node.id])
 
     def _leave(self, node: DagNode) -> None:
+        self._values.pop(node.id, None)
         self._open.pop(node.id, None)
         self._frontier.pop(node.id, None)
         self._count(node, -self._reach[node.id], -self._paths[node.id])
@@ -237,12 +239,25 @@ class PolicyDag:
         """Nodes whose action waits for refinement, oldest first."""
         return sorted(self._frontier.values(), key=lambda n: n.id)
 
+    def open_frontier(self) -> Iterator[DagNode]:
+        """The same nodes in no particular order, without sorting them (a live view: do not
+        change kinds while iterating)."""
+        return iter(self._frontier.values())
+
+    def value(self, node: DagNode, frontier_value: FrontierValue) -> tuple[float, int]:
+        """``frontier_value(node)`` of an open node, computed once and kept until the node's
+        kind changes (the only way its plan, abstract state or estimate change)."""
+        cached = self._values.get(node.id)
+        if cached is None:
+            cached = self._values[node.id] = frontier_value(node)
+        return cached
+
     def totals(self, frontier_value: FrontierValue) -> DagTotals:
         """Coverage, goal probability of the current policy, refined and total RTL path counts,
         and every node's reach probability; ``frontier_value`` values the open nodes."""
         open_value, open_paths = 0.0, 0
         for node in self._open.values():
-            probability, count = frontier_value(node)
+            probability, count = self.value(node, frontier_value)
             open_value += self._reach[node.id] * probability
             open_paths += self._paths[node.id] * count
         return DagTotals(self._goal_reach, self._goal_reach + open_value, self._goal_paths,

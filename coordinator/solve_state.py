@@ -45,7 +45,7 @@ from common.problem import ProblemInstance
 from common.refinement import Budget, PathStep, RefinementJob
 from coordinator.abstract_model import AbstractModel
 from coordinator.events import JobDone, JobLost
-from coordinator.merge import Lease, choose, merge_result, ranked
+from coordinator.merge import Candidates, Lease, choose, merge_result
 from coordinator.plan_eval import PathStepRef, PlanEvaluator
 from coordinator.planner import BackgroundPlanner, PlanReady
 from coordinator.policy_dag import DagNode, DagTotals, NodeKind, PolicyDag
@@ -275,9 +275,10 @@ class SolveState:
     # -- jobs -----------------------------------------------------------------------------------
 
     def _candidates(self) -> Iterator[DagNode]:
+        """Unleased frontier nodes that can still reach the goal (in no particular order)."""
         assert self.dag is not None
-        for node in self.dag.frontier():
-            if node.lease is None and self._frontier_value(node)[0] > 0.0:
+        for node in self.dag.open_frontier():
+            if node.lease is None and self.dag.value(node, self._frontier_value)[0] > 0.0:
                 yield node
 
     def demand(self, limit: int | None = None) -> int:
@@ -287,7 +288,7 @@ class SolveState:
             return 0
         return sum(1 for _ in itertools.islice(self._candidates(), limit))
 
-    def _priority(self, node: DagNode, reach: dict[int, float]) -> float:
+    def _priority(self, node: DagNode, reach: Sequence[float]) -> float:
         ev = self._evaluator(node.plan_id).evaluate(node.abstract, node.steps_left,
                                                     self._depth_left(node.depth))
         return reach[node.id] * ev.best_ratio / (1 + node.failures)
@@ -296,13 +297,14 @@ class SolveState:
         """Up to ``capacity`` new jobs, each leased to its node (see the module docstring); the
         caller sends them, or gives back the ones it could not send (:meth:`release`)."""
         out: list[RefinementJob] = []
-        candidates = list(self._candidates()) if self.refining else []
-        if candidates and self.options.order == "pc":
-            # Priorities do not change while jobs are handed out: best first, once.
-            reach = self.totals().reach
-            candidates = ranked(candidates, lambda n: self._priority(n, reach))
+        if not self.refining or capacity <= 0:
+            return out
+        # Priorities do not change while jobs are handed out: ranked once per call.
+        reach = self.totals().reach if self.options.order == "pc" else ()
+        candidates = Candidates(self._candidates(), self.options.order,
+                                lambda n: self._priority(n, reach))
         while self.refining and len(out) < capacity:
-            node = choose(candidates, self.options.order, self.rng)
+            node = choose(candidates, self.rng)
             if node is None:
                 break
             explore = min(0.5, self.options.explore * node.failures)
