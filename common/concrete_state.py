@@ -63,7 +63,19 @@ _IDENTITY_QUAT: Quat = (0.0, 0.0, 0.0, 1.0)
 
 def _snap(value: float, step: float) -> int:
     """Number of grid steps nearest to ``value`` (symmetric: ``_snap(-v) == -_snap(v)``)."""
-    return int(round(value / step))
+    return round(value / step)  # an int: round() of a float without digits
+
+
+def _named_items(items: Sequence[tuple[object, object]], kind: str) -> tuple:
+    """``items`` as ``(str name, value)`` pairs sorted by name; ``ValueError`` on a name given
+    twice. Pairs that come sorted (as every wire form writes them) are not sorted again."""
+    out = tuple((n if type(n) is str else str(n), v) for n, v in items)
+    if any(a[0] >= b[0] for a, b in zip(out, out[1:])):
+        out = tuple(sorted(out, key=lambda item: item[0]))
+        names = [n for n, _ in out]
+        if len(set(names)) != len(names):
+            raise ValueError(f"duplicate {kind} name in {names}")
+    return out
 
 
 def canonical_quaternion(q: Sequence[float]) -> tuple[int, int, int, int]:
@@ -102,8 +114,8 @@ class Pose:
     orientation: Quat = _IDENTITY_QUAT
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "position", tuple(float(v) for v in self.position))
-        object.__setattr__(self, "orientation", tuple(float(v) for v in self.orientation))
+        object.__setattr__(self, "position", tuple(map(float, self.position)))
+        object.__setattr__(self, "orientation", tuple(map(float, self.orientation)))
         if len(self.position) != 3 or len(self.orientation) != 4:
             raise ValueError(f"a pose needs 3 position and 4 quaternion values, got {self!r}")
 
@@ -145,11 +157,11 @@ class RobotConfig:
     base: Pose | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "joints", tuple(float(v) for v in self.joints))
+        object.__setattr__(self, "joints", tuple(map(float, self.joints)))
 
     def canonical_key(self) -> tuple:
         """Joint steps of :data:`JOINT_TOL`, then the base pose key (or ``None``)."""
-        joints = tuple(_snap(v, JOINT_TOL) for v in self.joints)
+        joints = tuple([round(v / JOINT_TOL) for v in self.joints])  # _snap, inlined
         return (joints, None if self.base is None else self.base.canonical_key())
 
     def canonical(self) -> RobotConfig:
@@ -200,12 +212,8 @@ class ConcreteState:
     flags: tuple[tuple[str, FlagValue], ...] = field(default=())
 
     def __post_init__(self) -> None:
-        objects = tuple(sorted(((str(n), p) for n, p in self.objects), key=lambda item: item[0]))
-        flags = tuple(sorted(((str(n), v) for n, v in self.flags), key=lambda item: item[0]))
-        for kind, items in (("object", objects), ("flag", flags)):
-            names = [n for n, _ in items]
-            if len(set(names)) != len(names):
-                raise ValueError(f"duplicate {kind} name in {names}")
+        objects = _named_items(self.objects, "object")
+        flags = _named_items(self.flags, "flag")
         for _, value in flags:
             _canonical_flag(value)  # type check
         if self.held is not None and any(n == self.held.name for n, _ in objects):

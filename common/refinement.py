@@ -130,7 +130,7 @@ class Segment:
     held: HeldObject | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "path", tuple(tuple(float(v) for v in q) for q in self.path))
+        object.__setattr__(self, "path", tuple([tuple(map(float, q)) for q in self.path]))
 
     def to_plain(self) -> dict:
         held = None if self.held is None else [self.held.name, self.held.grasp.to_list()]
