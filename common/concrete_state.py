@@ -69,12 +69,14 @@ def _snap(value: float, step: float) -> int:
 def _named_items(items: Sequence[tuple[object, object]], kind: str) -> tuple:
     """``items`` as ``(str name, value)`` pairs sorted by name; ``ValueError`` on a name given
     twice. Pairs that come sorted (as every wire form writes them) are not sorted again."""
-    out = tuple((n if type(n) is str else str(n), v) for n, v in items)
-    if any(a[0] >= b[0] for a, b in zip(out, out[1:])):
-        out = tuple(sorted(out, key=lambda item: item[0]))
+    out = tuple([(n if type(n) is str else str(n), v) for n, v in items])
+    if len(out) > 1:
         names = [n for n, _ in out]
-        if len(set(names)) != len(names):
-            raise ValueError(f"duplicate {kind} name in {names}")
+        if names != sorted(names) or len(set(names)) != len(names):
+            out = tuple(sorted(out, key=lambda item: item[0]))
+            names = [n for n, _ in out]
+            if len(set(names)) != len(names):
+                raise ValueError(f"duplicate {kind} name in {names}")
     return out
 
 
@@ -249,14 +251,20 @@ class ConcreteState:
 
     # -- canonical form ---------------------------------------------------------------------------
     def canonical_key(self) -> tuple:
-        """Hashable integer/str form; equal keys mean the same node (see module docstring)."""
-        held = None if self.held is None else (self.held.name, self.held.grasp.canonical_key())
-        return (
-            self.robot.canonical_key(),
-            tuple((n, p.canonical_key()) for n, p in self.objects),
-            held,
-            tuple((n, _flag_key(v)) for n, v in self.flags),
-        )
+        """Hashable integer/str form; equal keys mean the same node (see module docstring).
+        Computed once per state (the DAG looks nodes up by it)."""
+        cached = self.__dict__.get("_key")
+        if cached is None:
+            held = None if self.held is None else (self.held.name,
+                                                   self.held.grasp.canonical_key())
+            cached = (
+                self.robot.canonical_key(),
+                tuple((n, p.canonical_key()) for n, p in self.objects),
+                held,
+                tuple((n, _flag_key(v)) for n, v in self.flags),
+            )
+            object.__setattr__(self, "_key", cached)  # a cache, not a field
+        return cached
 
     def canonical(self) -> ConcreteState:
         """The grid representative: every float snapped, so ``canonical()`` is idempotent."""
@@ -272,7 +280,7 @@ class ConcreteState:
 
     def digest(self) -> str:
         """Stable hex hash (BLAKE2b, 128 bits) of :meth:`canonical_key`, equal across processes
-        (computed once per state: the DAG looks nodes up by it)."""
+        (computed once per state)."""
         cached = self.__dict__.get("_digest")
         if cached is None:
             packed = msgpack.packb(self.canonical_key(), use_bin_type=True)

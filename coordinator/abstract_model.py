@@ -22,7 +22,7 @@ from common.grounding import GroundTask, ground
 from common.outcome_match import MatchedOutcome, match_outcomes
 from common.ppddl import load_texts
 from common.problem import ProblemInstance
-from common.refinement import ActionRef
+from common.refinement import ActionRef, GroundOutcome
 from coordinator.ssp import LAOStar
 
 HORIZON_GROWTH = 4
@@ -73,6 +73,7 @@ class AbstractModel:
         self._solvers: dict[int | None, LAOStar] = {}
         self._named: dict[tuple[int, int], tuple[MatchedOutcome, ...]] = {}
         self._refs: dict[int, ActionRef] = {}
+        self._ground: dict[int, tuple[GroundOutcome, ...]] = {}
 
     # -- the abstract level ---------------------------------------------------------------------
 
@@ -99,8 +100,16 @@ class AbstractModel:
         key = (state, action)
         found = self._named.get(key)
         if found is None:
-            named = self.instance.outcomes(self.action_ref(action))
+            named = self.named_outcomes(action)
             found = self._named[key] = match_outcomes(self.task, state, action, named)
+        return found
+
+    def named_outcomes(self, action: int) -> tuple[GroundOutcome, ...]:
+        """The refiners' named outcomes of a ground action (name, probability, effect), as the
+        instance gives them: they depend on the action alone, so they are asked for once."""
+        found = self._ground.get(action)
+        if found is None:
+            found = self._ground[action] = tuple(self.instance.outcomes(self.action_ref(action)))
         return found
 
     def with_facts(self, state: int, facts: tuple[str, ...]) -> int:

@@ -15,7 +15,7 @@ is linear in the refined actions, never in the number of RTL paths. A node is
   ``cutoff`` (the horizon or the depth bound ran out).
 
 **Merging equal nodes** (the design's section 5): a child is looked up by its *arrival key*, the
-abstract state the outcome leads to, the canonical digest of its concrete state, its depth and
+abstract state the outcome leads to, the canonical key of its concrete state, its depth and
 the steps left; an outcome arriving at an existing key links to that node, so its subtree is
 refined once for every parent. Depth is part of the key, which keeps the graph acyclic (every edge
 goes one level down), so reach probabilities flow down in depth order. Failure facts added to a node later change its abstract state, not its
@@ -42,7 +42,7 @@ NodeKind = Literal["refined", "frontier", "replanning", "failed", "goal", "dead_
 LEAF_KINDS = ("goal", "dead_end", "cutoff")
 
 
-@dataclass(eq=False)
+@dataclass(eq=False, slots=True)
 class RefinedEdge:
     """A node's concretized action: the concretization and a child per named outcome."""
 
@@ -51,7 +51,7 @@ class RefinedEdge:
     job_id: str
 
 
-@dataclass(eq=False)
+@dataclass(eq=False, slots=True)
 class DagNode:
     """One node (see the module docstring). ``plan_id`` names the PRG node whose plan governs the
     node; ``lease`` the job refining from it, if any; ``failures`` counts refinements from it that
@@ -79,7 +79,8 @@ class DagNode:
     """Why a ``failed`` node was given up on."""
 
 
-ArrivalKey = tuple[int, str, int, int | None]
+ArrivalKey = tuple[int, tuple, int, int | None]
+"""Abstract state, the concrete state's canonical key, depth, steps left."""
 
 
 @dataclass(frozen=True)
@@ -135,14 +136,14 @@ class PolicyDag:
         self.nodes.append(node)
         self._reach.append(0.0)
         self._paths.append(0)
-        self._index[(abstract, concrete.digest(), depth, steps_left)] = node
+        self._index[(abstract, concrete.canonical_key(), depth, steps_left)] = node
         self._enter(node)
         return node
 
     def find(self, abstract: int, concrete: ConcreteState, depth: int,
              steps_left: int | None) -> DagNode | None:
         """The node with this arrival key, if any."""
-        return self._index.get((abstract, concrete.digest(), depth, steps_left))
+        return self._index.get((abstract, concrete.canonical_key(), depth, steps_left))
 
     # -- kinds and the aggregates ----------------------------------------------------------------
 

@@ -94,6 +94,7 @@ class SolveState:
         self._evaluators: dict[int, PlanEvaluator] = {}
         self._deferred: list[tuple[DagNode, PrgEdge]] = []
         self._job_counter = 0
+        self._steps: dict[tuple[int, str], PathStep] = {}
         self._coverage = 0.0
         self._totals: DagTotals | None = None
         self._published: tuple | None = None
@@ -357,9 +358,15 @@ class SolveState:
         )
 
     def _step(self, ref: PathStepRef) -> PathStep:
+        """The job step of ``ref`` (steps are immutable and depend on the action and the
+        outcome followed only, so each is built once)."""
         assert self.model is not None
-        action = self.model.action_ref(ref.action)
-        return PathStep(action, ref.outcome, self.instance.outcomes(action))
+        key = (ref.action, ref.outcome)
+        step = self._steps.get(key)
+        if step is None:
+            step = self._steps[key] = PathStep(self.model.action_ref(ref.action), ref.outcome,
+                                               self.model.named_outcomes(ref.action))
+        return step
 
     # -- planning -------------------------------------------------------------------------------
 

@@ -40,6 +40,7 @@ No PyBullet, no OMPL: the coordinator imports this.
 from __future__ import annotations
 
 import logging
+import math
 import queue
 import secrets
 import time
@@ -182,6 +183,9 @@ class WorkerPool:
         self._pending: list[PoolEvent] = []
         self._woken = False
         self._closed = False
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._next_deadline = math.inf
+        """No lease ends before this (monotonic; see :meth:`_expire`)."""
         self._roll_called = time.monotonic()
         self._left: dict[str, float] = {}
         """When each worker that left was seen leaving (monotonic): a roll call answered from
@@ -238,13 +242,13 @@ class WorkerPool:
             candidates = [w for w in candidates if w.info.worker_id not in avoid]
         if not candidates:
             return None
-        digest = job.scene_digest
-        chosen = min(candidates, key=lambda w: (digest not in w.info.scenes,
-                                                w.last_problem != job.problem_key, w.idle_since))
+        chosen = _preferred(candidates, job)
         target = chosen.info.worker_id
-        self._send(target, job, scene=digest not in chosen.info.scenes)
+        self._send(target, job, scene=job.scene_digest not in chosen.info.scenes)
         sent_at = time.time()
-        chosen.lease = _Lease(job, sent_at, time.monotonic() + job.budget.max_time + self.grace)
+        deadline = time.monotonic() + job.budget.max_time + self.grace
+        chosen.lease = _Lease(job, sent_at, deadline)
+        self._next_deadline = min(self._next_deadline, deadline)
         chosen.last_problem = job.problem_key
         info = chosen.info
         info.state, info.job_id, info.job_attempt, info.job_sent_at = (
@@ -254,10 +258,22 @@ class WorkerPool:
 
     def _send(self, worker_id: str, job: RefinementJob, *, scene: bool = True) -> None:
         """Put ``job`` on the worker's job key, answerable to this pool (``scene``: with the
-        scene, else naming it by digest)."""
-        self._session.put(self._keys.job(worker_id),
-                          job.to_msgpack(reply_to=self.coordinator_id, scene=scene),
-                          congestion_control=zenoh.CongestionControl.BLOCK)
+        scene, else naming it by digest). Each worker's key has a publisher, declared on the
+        first job and kept while the worker is known: zenoh then resolves the key and its
+        route once, not on every job."""
+        publisher = self._publishers.get(worker_id)
+        if publisher is None:
+            publisher = self._publishers[worker_id] = self._session.declare_publisher(
+                self._keys.job(worker_id), congestion_control=zenoh.CongestionControl.BLOCK)
+        publisher.put(job.to_msgpack(reply_to=self.coordinator_id, scene=scene))
+
+    def _forget_publisher(self, worker_id: str) -> None:
+        publisher = self._publishers.pop(worker_id, None)
+        if publisher is not None:
+            try:
+                publisher.undeclare()
+            except zenoh.ZError as exc:  # the session was closed first
+                log.debug("undeclare: %s", exc)
 
     def wake(self) -> None:
         """Make a waiting :meth:`events` return now, or the next call return at once
@@ -279,8 +295,7 @@ class WorkerPool:
             now = time.monotonic()
             if now >= end:
                 return []
-            wake = min([end, self._roll_called + ROLL_CALL_S]
-                       + [w.lease.deadline for w in self._workers.values() if w.lease])
+            wake = min(end, self._roll_called + ROLL_CALL_S, self._next_deadline)
             try:
                 item = self._inbox.get(timeout=max(wake - now, 0.0))
             except queue.Empty:
@@ -310,6 +325,8 @@ class WorkerPool:
         if self._closed:
             return
         self._closed = True
+        for worker_id in list(self._publishers):
+            self._forget_publisher(worker_id)
         for declared in (self._results, self._liveliness, self._busy):
             try:
                 declared.undeclare()
@@ -371,6 +388,7 @@ class WorkerPool:
         worker = self._workers.pop(worker_id, None)
         if worker is None:
             return
+        self._forget_publisher(worker_id)
         self._left[worker_id] = time.monotonic()
         if worker.lease is not None:
             self._pending.append(JobLost(worker_id, worker.lease.job, "its worker left"))
@@ -519,10 +537,19 @@ class WorkerPool:
                                                      f"limit of {MAX_ANSWER_BYTES}"))
 
     def _expire(self) -> None:
+        """Declare lost every job past its deadline. The workers are scanned only once the
+        earliest deadline has come (``_next_deadline``, which may be early, never late: a lease
+        that ends leaves it as it is, and the scan sets it again)."""
         now = time.monotonic()
+        if now < self._next_deadline:
+            return
+        self._next_deadline = math.inf
         for worker_id, worker in self._workers.items():
             lease = worker.lease
-            if lease is None or now < lease.deadline:
+            if lease is None:
+                continue
+            if now < lease.deadline:
+                self._next_deadline = min(self._next_deadline, lease.deadline)
                 continue
             job = lease.job
             worker.end_lease()
@@ -532,6 +559,20 @@ class WorkerPool:
             self._pending.append(JobLost(worker_id, job, f"no answer within {allowed:g} s"))
             log.warning("job %s (attempt %d) on %s: no answer within %g s", job.job_id,
                         job.attempt, worker_id, allowed)
+
+
+def _preferred(candidates: Sequence[_Worker], job: RefinementJob) -> _Worker:
+    """The candidate ``job`` goes to: one holding its scene, then one that last ran its
+    problem, then the one idle the longest (the order of :meth:`WorkerPool.submit`), found in
+    one pass without building a sort key per worker."""
+    best: list[_Worker | None] = [None, None, None, None]
+    digest, problem = job.scene_digest, job.problem_key
+    for w in candidates:
+        rank = (digest not in w.info.scenes) * 2 + (w.last_problem != problem)
+        held = best[rank]
+        if held is None or w.idle_since < held.idle_since:
+            best[rank] = w
+    return next(w for w in best if w is not None)
 
 
 def _speaks_our_protocol(info: WorkerInfo) -> bool:
