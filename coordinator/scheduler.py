@@ -6,12 +6,15 @@ SolveState`. One turn (:meth:`Scheduler.advance`, then :meth:`Scheduler.wait`):
 
 1. run the commands other threads queued (:meth:`call_soon`: submit, cancel, read a policy);
 2. start queued problems, highest ``priority`` first, up to ``max_active`` at once;
-3. step every active problem with the answers of its jobs (routed by job id), its planner's
-   plans and its time limit and target coverage;
-4. hand the idle workers out by a **fair share** weighted by ``priority``: one at a time, to the
+3. hand the idle workers out by a **fair share** weighted by ``priority``: one at a time, to the
    problem with the fewest jobs in flight per unit of priority among those that can use one
    more (its demand: unleased frontier nodes), so a problem in its serial first-path phase
-   leaves the other workers to the others;
+   leaves the other workers to the others. The workers whose answers just came get their next
+   jobs here, from the frontier as it stands, without waiting for those answers to be merged
+   (their jobs still count as in flight until then);
+4. step every active problem with the answers of its jobs (routed by job id), its planner's
+   plans and its time limit and target coverage; then hand out again whatever workers are
+   still idle, from what the merges added;
 5. warm up the workers still idle: a job of no steps that builds a running problem's world
    (its root solve may still be under way), for each (worker, scene) not seen yet;
 6. publish a snapshot of every problem that changed (``listener`` and :meth:`advance`'s
@@ -217,6 +220,10 @@ class Scheduler:
         """One turn without the wait (see the module docstring); the snapshots published."""
         self._run_commands()
         self._start_queued()
+        # Workers whose answers just came are idle now: they get jobs from the frontier as it
+        # stands before those answers are merged (they wait no merge), then whoever is still
+        # idle gets jobs from what the merges added.
+        self._dispatch()
         for problem in self._active:
             self._guarded(problem, lambda p=problem: p.state.step(self._routed.pop(p.id, ())))
         self._dispatch()

@@ -73,13 +73,18 @@ def test_a_problem_in_its_first_path_phase_leaves_the_other_workers_to_the_other
     # The chain's first job waits until coins refines too, so the two overlap.
     dispatcher.hold = lambda job: (chain.id in job.job_id and bool(job.steps)
                                    and coins.state.dag is None)
+
+    def on_workers(problem) -> int:  # refinement jobs only, not world warm-ups
+        return sum(problem.id in job_id and bool(job.steps)
+                   for job_id, (_, job) in dispatcher.in_flight.items())
+
     dispatcher.on_submit = lambda job: in_flight.append(
-        (chain.state.finished, len(chain.state.leases), len(coins.state.leases)))
+        (chain.state.finished, on_workers(chain), on_workers(coins)))
     run_all(scheduler)
     assert chain.state.status == coins.state.status == "solved"
     while_both = [(c, k) for done, c, k in in_flight if not done]
-    assert max(c for c, _ in while_both) == 1  # the chain never had two jobs at once
-    assert max(k for _, k in while_both) == 3  # so coins had the other three workers
+    assert max(c for c, _ in while_both) == 1  # the chain never had two workers at once
+    assert max(k for _, k in while_both) == 3  # so coins had the other three
 
 
 def test_cancelling_stops_a_problems_jobs_and_drops_its_late_answers():
