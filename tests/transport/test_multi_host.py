@@ -152,6 +152,34 @@ def _wait_for(path: Path, pattern: str, count: int = 1, timeout: float = 60.0) -
     raise AssertionError(f"no {count} x {pattern!r} in {path.name} after {timeout} s:\n{logs}")
 
 
+TOKENS = """
+import sys, zenoh
+conf = zenoh.Config()
+for key, value in (("mode", '"client"'), ("connect/endpoints", f'["{sys.argv[1]}"]'),
+                   ("scouting/multicast/enabled", "false")):
+    conf.insert_json5(key, value)
+with zenoh.open(conf) as session:
+    print(sorted(str(r.ok.key_expr) for r in session.liveliness().get("stamp/**", timeout=3)
+                 if r.ok is not None))
+"""
+
+
+def _tokens_seen(center: str, workers: list[Host], proto: str) -> str:
+    """The liveliness tokens a fresh session sees through the router, from the coordinator's
+    host and from each worker host (what a failed rejoin looks like from each side)."""
+    if proto != "tcp":
+        return "(tokens are listed over tcp only)"
+    lines = []
+    for namespace, address in [(center, "127.0.0.1")] + [(w.namespace, w.coordinator_address)
+                                                        for w in workers]:
+        done = subprocess.run(["ip", "netns", "exec", namespace, sys.executable, "-c", TOKENS,
+                               f"tcp/{address}:{PORT}"], capture_output=True, text=True,
+                              timeout=30)
+        lines.append(f"tokens seen from {namespace}: {done.stdout.strip()} "
+                     f"{done.stderr.strip()[-300:]}")
+    return "\n".join(lines)
+
+
 @pytest.mark.parametrize("secure", [False, True], ids=["tcp", "tls-and-password"])
 def test_a_solve_across_hosts_survives_a_link_going_down(hosts, tmp_path, secure):
     center, workers = hosts
@@ -198,7 +226,10 @@ def test_a_solve_across_hosts_survives_a_link_going_down(hosts, tmp_path, secure
         _wait_for(coordinator_log, r"worker host1 left", timeout=30)
         time.sleep(max(0.0, LINK_DOWN_S - 3.0))
         _ip("-n", cut.namespace, "link", "set", cut.device, "up")
-        _wait_for(coordinator_log, r"worker host1 joined", count=2, timeout=60)
+        try:
+            _wait_for(coordinator_log, r"worker host1 joined", count=2, timeout=60)
+        except AssertionError as exc:
+            raise AssertionError(f"{exc}\n{_tokens_seen(center, workers, proto)}") from None
         solve.wait(timeout=300)
         log_text = coordinator_log.read_text()
         assert solve.returncode == 0, log_text[-3000:]
