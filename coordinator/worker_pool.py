@@ -27,8 +27,7 @@ Semantics:
   results idempotently by ``(job_id, attempt)`` or drops them. A job may thus run more than once;
 - results that do not decode (malformed, another protocol version) are logged and dropped;
 - a roll call every :data:`ROLL_CALL_S` (a liveliness query of the worker tokens) adds any
-  worker the pool missed (a cut-off worker coming back through a router has been seen to
-  reconnect without its token ever being announced here).
+  worker whose join announcement the pool missed, whatever lost it.
 
 The events are those of :mod:`coordinator.events` (:class:`JobDone`, :class:`JobLost`,
 :class:`WorkerJoined`, :class:`WorkerLeft`), which the coordinator's loop reads from any

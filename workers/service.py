@@ -33,10 +33,9 @@ with the scene). Every answer lists the scenes the worker holds; one larger than
 Losing the link. When the session's last link closes (the network went away for longer than
 the lease, or the coordinator or router stopped), the worker drops that session and opens a new
 one, which waits until an endpoint answers and joins again with a new zenoh id. zenoh would
-reconnect the old session by itself, under the same id; across network namespaces that
-reconnection was at times never seen by the coordinator (the worker connected, and
-invisible), most likely because the router was still tearing down that id's old transport.
-The old session is closed in the background, for at most :data:`CLOSE_LOST_S`.
+reconnect the old session by itself, but under the same id, which can race with the other
+side's teardown of that id's old transport (zenoh issue 1886, open); a new id has nothing to
+race with. The old session is closed in the background, for at most :data:`CLOSE_LOST_S`.
 
 Stopping: SIGTERM or SIGINT (when :func:`run_worker` runs in the main thread), the ``stop`` event,
 or the ``parent_pid`` process going away. The job in progress is abandoned (the coordinator sees

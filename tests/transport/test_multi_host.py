@@ -1,7 +1,7 @@
 """Hosts for real: the coordinator and a ``stamp router`` in one Linux network namespace, one
 worker in each of two others, joined by veth pairs that the test makes and removes (root only).
 
-A clear-delicate-6 solve runs across them while one worker host's link goes down for longer
+A clear-delicate-8 solve runs across them while one worker host's link goes down for longer
 than the zenoh lease and comes back, with 50 ms delay and 1% loss on every link where the
 kernel has ``netem``. The solve must reach the fault-free coverage (1.0), its policy must
 validate, and the cut-off worker must rejoin. The TLS run also starts a third worker with a
@@ -34,6 +34,10 @@ pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[2]
 STAMP = [sys.executable, "-m", "cli"]
 PORT = 7447
+PROBLEM, PATHS = "clear-delicate-8", 256
+"""Not clear-delicate-6: it solves in about 8 s on two workers here, sooner than a cut worker
+can be seen coming back (the lease, the outage, a reconnection), so the coordinator could
+finish before the rejoin the test checks."""
 LINK_DOWN_S = 6.0
 """Longer than the lease (3 s): the coordinator drops the worker, which must come back."""
 
@@ -203,7 +207,7 @@ def test_a_solve_across_hosts_survives_a_link_going_down(hosts, tmp_path, secure
                                *router_args], tmp_path / "router.log")
         coordinator_log = tmp_path / "coordinator.log"
         solve = _start(stack, center, [
-            "-v", "solve", "cluttered_table", "--problem", "clear-delicate-6", "--seed", "1",
+            "-v", "solve", "cluttered_table", "--problem", PROBLEM, "--seed", "1",
             "--workers", "0", "--connect", f"{proto}/127.0.0.1:{PORT}", "--time-limit", "240",
             "--out", str(policy), "--json", "-q", *coordinator_args], coordinator_log,
             stdout=tmp_path / "summary.json")
@@ -244,4 +248,4 @@ def test_a_solve_across_hosts_survives_a_link_going_down(hosts, tmp_path, secure
                            capture_output=True, text=True, timeout=300)
     report = json.loads(check.stdout)
     assert check.returncode == 0 and report["valid"], report["errors"][:3]
-    assert report["covered_probability"] == pytest.approx(1.0) and report["paths_checked"] == 64
+    assert report["covered_probability"] == pytest.approx(1.0) and report["paths_checked"] == PATHS
