@@ -134,12 +134,14 @@ class Candidates:
     def __len__(self) -> int:
         return len(self._nodes) if self.order == "random" else len(self._heap)
 
+    def take(self, rng: random.Random) -> DagNode:
+        """The next node (there must be one)."""
+        if self.order == "random":
+            return self._nodes.pop(rng.randrange(len(self._nodes)))
+        return heapq.heappop(self._heap)[2]
+
 
 def choose(candidates: Candidates, rng: random.Random) -> DagNode | None:
     """Take the node the next job refines from out of ``candidates`` (see :class:`Candidates`);
     ``None`` when there is none left."""
-    if not len(candidates):
-        return None
-    if candidates.order == "random":
-        return candidates._nodes.pop(rng.randrange(len(candidates._nodes)))
-    return heapq.heappop(candidates._heap)[2]
+    return candidates.take(rng) if len(candidates) else None
