@@ -44,8 +44,8 @@ import queue
 import secrets
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
-from typing import Literal, Self
+from dataclasses import asdict
+from typing import Self
 
 import zenoh
 
@@ -64,6 +64,14 @@ from common.transport import (
     split_worker_id,
 )
 from coordinator.events import JobDone, JobLost, PoolEvent, WorkerJoined, WorkerLeft
+from coordinator.pool_workers import (
+    PooledWorker,
+    WorkerInfo,
+    WorkerLease,
+    preferred_worker,
+    set_idle_state,
+    speaks_our_protocol,
+)
 
 __all__ = ["JobDone", "JobLost", "PoolEvent", "WorkerInfo", "WorkerJoined", "WorkerLeft",
            "WorkerPool"]
@@ -82,78 +90,6 @@ BUSY_BACKOFF_S = 1.0
 """How long a worker that answered ``busy`` is not offered a job (unless its ``busy`` token
 for the other coordinator goes first)."""
 
-
-
-WorkerState = Literal["idle", "busy", "overdue", "elsewhere"]
-
-
-@dataclass
-class WorkerInfo:
-    """One worker as the pool sees it; plain data (:meth:`to_plain` is JSON-able).
-
-    ``state``: ``idle`` (can take a job), ``busy`` (holds ``job_id``/``job_attempt`` since
-    ``job_sent_at``), ``overdue`` (its last job was declared lost for want of an answer; it gets
-    no job until it answers), ``elsewhere`` (it holds another coordinator's job). ``host``, ``pid``, ``refiners`` and ``protocol`` come from the
-    worker's hello (``None`` until it has answered; ``host`` and ``pid`` are read from the id
-    before that when it has the default form). ``jobs_done`` counts the results received from it
-    (stale ones included), ``busy_s`` the seconds it has held jobs, ``scenes`` the digests of
-    the scenes its last answer said it holds. Times are seconds since the epoch.
-    """
-
-    worker_id: str
-    joined_at: float
-    state: WorkerState = "idle"
-    host: str | None = None
-    pid: int | None = None
-    refiners: list[str] | None = None
-    protocol: int | None = None
-    job_id: str | None = None
-    job_attempt: int | None = None
-    job_sent_at: float | None = None
-    jobs_done: int = 0
-    last_result_at: float | None = None
-    busy_s: float = 0.0
-    scenes: list[str] = field(default_factory=list)
-
-    def to_plain(self) -> dict:
-        """The fields as a JSON-able dict."""
-        return asdict(self)
-
-
-@dataclass
-class _Lease:
-    job: RefinementJob
-    sent_at: float  # wall clock, for WorkerInfo
-    deadline: float  # monotonic
-    started: float = field(default_factory=time.monotonic)
-
-
-@dataclass
-class _Worker:
-    info: WorkerInfo
-    lease: _Lease | None = None
-    overdue: tuple[str, int] | None = None  # (job_id, attempt) lost for want of an answer
-    last_problem: str | None = None
-    idle_since: float = field(default_factory=time.monotonic)
-    elsewhere: set[str] = field(default_factory=set)
-    """Other coordinators whose job it holds (their ``busy`` tokens)."""
-    refused_until: float = 0.0
-    """It answered ``busy``: not offered a job before this (monotonic) time."""
-
-    @property
-    def idle(self) -> bool:
-        return self.is_idle(time.monotonic())
-
-    def is_idle(self, now: float) -> bool:
-        """Whether it can take a job at monotonic time ``now``."""
-        return (self.lease is None and self.overdue is None and not self.elsewhere
-                and now >= self.refused_until)
-
-    def end_lease(self) -> None:
-        """Count the lease's time as busy and drop it."""
-        if self.lease is not None:
-            self.info.busy_s += time.monotonic() - self.lease.started
-            self.lease = None
 
 
 class WorkerPool:
@@ -178,7 +114,7 @@ class WorkerPool:
         self.coordinator_id = check_worker_id(coordinator_id or f"c{secrets.token_hex(4)}")
         self.grace = grace
         self._inbox: queue.SimpleQueue[tuple] = queue.SimpleQueue()
-        self._workers: dict[str, _Worker] = {}
+        self._workers: dict[str, PooledWorker] = {}
         self._pending: list[PoolEvent] = []
         self._woken = False
         self._closed = False
@@ -232,21 +168,21 @@ class WorkerPool:
                 if (lease.job.job_id, lease.job.attempt) == key:
                     raise ValueError(f"job {job.job_id} attempt {job.attempt} is already in "
                                      "flight")
-            elif w.is_idle(now) and _speaks_our_protocol(w.info):
+            elif w.is_idle(now) and speaks_our_protocol(w.info):
                 candidates.append(w)
         if worker_id is not None:
             candidates = [w for w in candidates if w.info.worker_id == worker_id]
-        elif avoid and any(w.info.worker_id not in avoid and _speaks_our_protocol(w.info)
+        elif avoid and any(w.info.worker_id not in avoid and speaks_our_protocol(w.info)
                            for w in self._workers.values()):
             candidates = [w for w in candidates if w.info.worker_id not in avoid]
         if not candidates:
             return None
-        chosen = _preferred(candidates, job)
+        chosen = preferred_worker(candidates, job)
         target = chosen.info.worker_id
         self._send(target, job, scene=job.scene_digest not in chosen.info.scenes)
         sent_at = time.time()
         deadline = time.monotonic() + job.budget.max_time + self.grace
-        chosen.lease = _Lease(job, sent_at, deadline)
+        chosen.lease = WorkerLease(job, sent_at, deadline)
         self._next_deadline = min(self._next_deadline, deadline)
         chosen.last_problem = job.problem_key
         info = chosen.info
@@ -379,7 +315,7 @@ class WorkerPool:
             parts = split_worker_id(worker_id)
             if parts is not None:
                 info.host, info.pid = parts[0], parts[1]
-            self._workers[worker_id] = _Worker(info)
+            self._workers[worker_id] = PooledWorker(info)
             self._pending.append(WorkerJoined(worker_id))
             log.info("worker %s joined", worker_id)
             self._ask_info(worker_id)
@@ -440,7 +376,7 @@ class WorkerPool:
         else:
             worker.elsewhere.discard(coordinator)
             worker.refused_until = 0.0
-        _set_idle_state(worker)
+        set_idle_state(worker)
 
     def _ask_info(self, worker_id: str) -> None:
         inbox = self._inbox
@@ -504,7 +440,7 @@ class WorkerPool:
                 # Another coordinator's job came first: this one goes back, the worker waits.
                 worker.end_lease()
                 worker.refused_until = time.monotonic() + BUSY_BACKOFF_S
-                _set_idle_state(worker)
+                set_idle_state(worker)
                 self._pending.append(JobLost(worker_id, lease.job, "the worker was busy with "
                                                                    "another coordinator's job"))
                 return
@@ -517,7 +453,7 @@ class WorkerPool:
                 worker.overdue = None
             if worker.idle:
                 worker.idle_since = time.monotonic()
-            _set_idle_state(worker)
+            set_idle_state(worker)
         if stale:
             log.info("stale result for job %s (attempt %d) from %s", *answer, worker_id)
         self._pending.append(JobDone(worker_id, result, stale))
@@ -531,7 +467,7 @@ class WorkerPool:
             return
         job = worker.lease.job
         worker.end_lease()
-        _set_idle_state(worker)
+        set_idle_state(worker)
         self._pending.append(JobLost(worker_id, job, f"its answer was {size} bytes, over the "
                                                      f"limit of {MAX_ANSWER_BYTES}"))
 
@@ -553,35 +489,8 @@ class WorkerPool:
             job = lease.job
             worker.end_lease()
             worker.overdue = (job.job_id, job.attempt)
-            _set_idle_state(worker)
+            set_idle_state(worker)
             allowed = job.budget.max_time + self.grace
             self._pending.append(JobLost(worker_id, job, f"no answer within {allowed:g} s"))
             log.warning("job %s (attempt %d) on %s: no answer within %g s", job.job_id,
                         job.attempt, worker_id, allowed)
-
-
-def _preferred(candidates: Sequence[_Worker], job: RefinementJob) -> _Worker:
-    """The candidate ``job`` goes to: one holding its scene, then one that last ran its
-    problem, then the one idle the longest (the order of :meth:`WorkerPool.submit`), found in
-    one pass without building a sort key per worker."""
-    best: list[_Worker | None] = [None, None, None, None]
-    digest, problem = job.scene_digest, job.problem_key
-    for w in candidates:
-        rank = (digest not in w.info.scenes) * 2 + (w.last_problem != problem)
-        held = best[rank]
-        if held is None or w.idle_since < held.idle_since:
-            best[rank] = w
-    return next(w for w in best if w is not None)
-
-
-def _speaks_our_protocol(info: WorkerInfo) -> bool:
-    """Whether a worker reads our jobs (one that has not said yet counts as able)."""
-    return info.protocol is None or info.protocol == PROTOCOL_VERSION
-
-
-def _set_idle_state(worker: _Worker) -> None:
-    info = worker.info
-    if worker.lease is None:
-        info.job_id = info.job_attempt = info.job_sent_at = None
-        info.state = ("overdue" if worker.overdue is not None else
-                      "elsewhere" if worker.elsewhere else "idle")
