@@ -279,14 +279,9 @@ class ConcreteState:
         )
 
     def digest(self) -> str:
-        """Stable hex hash (BLAKE2b, 128 bits) of :meth:`canonical_key`, equal across processes
-        (computed once per state)."""
-        cached = self.__dict__.get("_digest")
-        if cached is None:
-            packed = msgpack.packb(self.canonical_key(), use_bin_type=True)
-            cached = hashlib.blake2b(packed, digest_size=16).hexdigest()
-            object.__setattr__(self, "_digest", cached)  # a cache, not a field
-        return cached
+        """Stable hex hash (BLAKE2b, 128 bits) of :meth:`canonical_key`, equal across processes."""
+        packed = msgpack.packb(self.canonical_key(), use_bin_type=True)
+        return hashlib.blake2b(packed, digest_size=16).hexdigest()
 
     # -- wire form ------------------------------------------------------------------------------
     def to_plain(self) -> dict:

@@ -232,17 +232,9 @@ class PolicyDag:
             self._add_reach(child, reach * outcome.probability, paths)
         return children
 
-    def in_depth_order(self) -> list[DagNode]:
-        """Nodes sorted by depth (a topological order: every edge goes one level down)."""
-        return sorted(self.nodes, key=lambda n: n.depth)
-
-    def frontier(self) -> list[DagNode]:
-        """Nodes whose action waits for refinement, oldest first."""
-        return sorted(self._frontier.values(), key=lambda n: n.id)
-
-    def open_frontier(self) -> Iterator[DagNode]:
-        """The same nodes in no particular order, without sorting them (a live view: do not
-        change kinds while iterating)."""
+    def frontier(self) -> Iterator[DagNode]:
+        """Nodes whose action waits for refinement, in no particular order (a live view: do
+        not change kinds while iterating)."""
         return iter(self._frontier.values())
 
     def value(self, node: DagNode, frontier_value: FrontierValue) -> tuple[float, int]:

@@ -278,7 +278,7 @@ class SolveState:
     def _candidates(self) -> Iterator[DagNode]:
         """Unleased frontier nodes that can still reach the goal (in no particular order)."""
         assert self.dag is not None
-        for node in self.dag.open_frontier():
+        for node in self.dag.frontier():
             if node.lease is None and self.dag.value(node, self._frontier_value)[0] > 0.0:
                 yield node
 

@@ -52,7 +52,7 @@ def reference(dag: PolicyDag) -> tuple[float, float, int, int]:
 def reference_reach(dag: PolicyDag) -> list[float]:
     reach = [0.0] * len(dag.nodes)
     reach[dag.root.id] = 1.0
-    for node in dag.in_depth_order():
+    for node in sorted(dag.nodes, key=lambda n: n.depth):  # every edge goes one level down
         for outcome, child in node.edge.children if node.edge is not None else ():
             reach[child.id] += reach[node.id] * outcome.probability
     return reach
@@ -90,7 +90,7 @@ def test_incremental_totals_equal_a_recomputation(operations):
     dag = PolicyDag(0, state_of([]), None, 0, "frontier", 0)
     for step, (what, pick, weights, successors, kinds, new_kind) in enumerate(operations):
         if what == "refine":
-            frontier = dag.frontier()
+            frontier = sorted(dag.frontier(), key=lambda n: n.id)
             if frontier:
                 _refine(dag, frontier[pick % len(frontier)], weights, successors, kinds, step)
         else:
@@ -103,7 +103,7 @@ def test_incremental_totals_equal_a_recomputation(operations):
         assert totals.goal_probability == pytest.approx(goal, abs=1e-12)
         assert (totals.refined_paths, totals.total_paths) == (refined_paths, total_paths)
         assert list(totals.reach) == pytest.approx(reference_reach(dag), abs=1e-12)
-        assert [n.id for n in dag.frontier()] == [n.id for n in dag.nodes
+        assert sorted(n.id for n in dag.frontier()) == [n.id for n in dag.nodes
                                                    if n.kind == "frontier"]
 
 

@@ -152,9 +152,14 @@ def _wait_for(path: Path, pattern: str, count: int = 1, timeout: float = 60.0) -
         if len(re.findall(pattern, path.read_text())) >= count:
             return
         time.sleep(0.2)
-    logs = "\n".join(f"--- {log.name}:\n{log.read_text()[-2500:]}"
-                     for log in sorted(path.parent.glob("*.log")))
-    raise AssertionError(f"no {count} x {pattern!r} in {path.name} after {timeout} s:\n{logs}")
+    raise AssertionError(f"no {count} x {pattern!r} in {path.name} after {timeout} s:\n"
+                         f"{_logs(path.parent)}")
+
+
+def _logs(folder: Path) -> str:
+    """The end of every log in ``folder`` (a host's log says why it did not rejoin)."""
+    return "\n".join(f"--- {log.name}:\n{log.read_text()[-2500:]}"
+                     for log in sorted(folder.glob("*.log")))
 
 
 TOKENS = """
@@ -257,9 +262,7 @@ def test_a_solve_across_hosts_survives_a_link_going_down(hosts, tmp_path, secure
         _ip("-n", cut.namespace, "link", "set", cut.device, "up")
         rejoined = _rejoined(solve, coordinator_log, center, proto, client)
         if not rejoined:
-            logs = "\n".join(f"--- {log.name}:\n{log.read_text()[-2500:]}"
-                             for log in sorted(tmp_path.glob("*.log")))
-            pytest.fail(f"host1 not back within 60 s:\n{logs}\n"
+            pytest.fail(f"host1 not back within 60 s:\n{_logs(tmp_path)}\n"
                         f"{_tokens_seen(center, workers, proto, client)}")
         solve.wait(timeout=300)
         log_text = coordinator_log.read_text()
