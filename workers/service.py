@@ -237,7 +237,7 @@ def run_worker(
                 lost = _serve(session, keys, worker_id, hello, executor, stop, busy, parent_pid)
             finally:
                 _close(session, worker_id, wait=None if not lost else CLOSE_LOST_S)
-            if not lost:
+            if not lost or stop.is_set():
                 break
             log.warning("worker %s: lost its link to %s; joining again with a new session",
                         worker_id, ", ".join(connect))
@@ -317,7 +317,7 @@ def _serve(session: zenoh.Session, keys: Keys, worker_id: str, hello: bytes, exe
             try:
                 taken = inbox.get(timeout=POLL_S)
             except queue.Empty:
-                if not _linked(session):
+                if not stop.is_set() and not _linked(session):
                     lost = True
                     break
                 continue

@@ -362,9 +362,10 @@ def test_a_worker_whose_coordinator_goes_away_joins_the_next_one_with_a_new_sess
     from common.transport import session_config
     from coordinator.worker_pool import WorkerPool
     from tests.transport.conftest import EventStream
+    from workers.service import POLL_S
 
     endpoint = free_tcp_endpoint()
-    with LocalWorkers(endpoint, 1, log_dir=tmp_path, verbose=True):
+    with LocalWorkers(endpoint, 1, log_dir=tmp_path, verbose=True) as workers:
         for round_ in (1, 2):
             with zenoh.open(session_config(listen=[endpoint])) as session, \
                     WorkerPool(session) as pool:
@@ -373,6 +374,12 @@ def test_a_worker_whose_coordinator_goes_away_joins_the_next_one_with_a_new_sess
                 assert pool.submit(example_job(f"round-{round_}"), worker_id=worker_id)
                 done = events.done(f"round-{round_}", timeout=20.0)[f"round-{round_}"]
                 assert done.result.status == "refined"
+                if round_ == 2:
+                    workers.close()  # while its coordinator is still there: no loss to see
+            if round_ == 1:
+                # Nobody listens for a while (a restart takes some): long enough for the worker
+                # to see its link gone before zenoh could reconnect the old session to the next.
+                time.sleep(4 * POLL_S)
     log_text = "".join(p.read_text() for p in tmp_path.glob("*.log"))
     assert log_text.count("joining again with a new session") == 1, log_text[-2000:]
 
