@@ -157,6 +157,12 @@ class RobotSpec:
         return len(self.base_limits)
 
     @property
+    def wrapped(self) -> tuple[int, ...]:
+        """Indices of the configuration coordinates that are angles wrapping at ``±pi`` (the base
+        yaw of a mobile or flying robot; see :mod:`common.straight_motion`)."""
+        return () if self.kind == "fixed" else (self.base_dims - 1,)
+
+    @property
     def dimension(self) -> int:
         """Length of the configuration vector."""
         return self.base_dims + len(self.active_joints)
@@ -214,12 +220,63 @@ def quaternion_yaw(q: Sequence[float]) -> float:
 
 
 @dataclass(frozen=True)
+class Resource:
+    """Something the robot uses up as it moves (a UAV's battery), kept in a float flag of the
+    concrete state.
+
+    A straight motion between two waypoints uses ``per_metre`` for each metre its base moves
+    (Euclidean, in x, y and z) plus ``per_radian`` for each radian its base yaw turns (the
+    shorter way); an edge uses what its trajectory and the followed outcome's own motion use.
+    An action whose schema is in ``refill`` leaves the level at ``capacity`` (the robot charges
+    at the end of it). The level never goes below 0 (``stamp validate`` checks it).
+    """
+
+    flag: str
+    capacity: float
+    per_metre: float
+    per_radian: float = 0.0
+    refill: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        _positive("resource", capacity=self.capacity)
+        for name in ("per_metre", "per_radian"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"a resource's {name} must be a number >= 0, not {value!r}")
+
+    def used(self, robot: RobotSpec, path: Sequence[Sequence[float]]) -> float:
+        """What the straight motions through ``path`` (configuration vectors) use."""
+        if robot.kind == "fixed":
+            return 0.0
+        n_xyz = 2 if robot.kind == "mobile" else 3
+        yaw = robot.base_dims - 1
+        total = 0.0
+        for a, b in zip(path, path[1:]):
+            total += self.per_metre * math.dist(a[:n_xyz], b[:n_xyz])
+            turn = math.fmod(b[yaw] - a[yaw], 2.0 * math.pi)
+            turn = min(abs(turn), 2.0 * math.pi - abs(turn))
+            total += self.per_radian * turn
+        return total
+
+    def to_plain(self) -> dict:
+        return {"flag": self.flag, "capacity": self.capacity, "per_metre": self.per_metre,
+                "per_radian": self.per_radian, "refill": list(self.refill)}
+
+    @classmethod
+    def from_plain(cls, d: Mapping) -> Resource:
+        return cls(str(d["flag"]), float(d["capacity"]), float(d["per_metre"]),
+                   float(d.get("per_radian", 0.0)), tuple(str(a) for a in d.get("refill", ())))
+
+
+@dataclass(frozen=True)
 class Scene:
-    """A world: named bodies and one robot. Body names are unique and never ``"robot"``."""
+    """A world: named bodies and one robot. Body names are unique and never ``"robot"``.
+    ``resources`` are what the robot uses up as it moves (:class:`Resource`)."""
 
     bodies: tuple[Body, ...]
     robot: RobotSpec
     metadata: tuple[tuple[str, str], ...] = field(default=())
+    resources: tuple[Resource, ...] = ()
 
     def __post_init__(self) -> None:
         names = [b.name for b in self.bodies]
@@ -252,11 +309,14 @@ class Scene:
 
     def to_plain(self) -> dict:
         """JSON-ready dict (the policy file's ``scene``); inverse of :meth:`from_plain`."""
-        return {
+        data = {
             "bodies": [_body_to_plain(b) for b in self.bodies],
             "robot": _robot_to_plain(self.robot),
             "metadata": [list(kv) for kv in self.metadata],
         }
+        if self.resources:
+            data["resources"] = [r.to_plain() for r in self.resources]
+        return data
 
     @classmethod
     def from_plain(cls, data: Mapping) -> Scene:
@@ -265,6 +325,7 @@ class Scene:
             tuple(body_from_plain(b) for b in data["bodies"]),
             robot_from_plain(data["robot"]),
             tuple((k, v) for k, v in data.get("metadata", ())),
+            tuple(Resource.from_plain(r) for r in data.get("resources", ())),
         )
 
 

@@ -14,9 +14,11 @@ Contracts:
   :data:`TRANSLATION_RESOLUTION` (0.02 m, base translation); see :func:`default_resolution`.
   States are checked in bisection order, so colliding edges fail early. The same rule is what
   :func:`path_is_valid` / :func:`interpolate` apply to a returned path.
-- **Coordinates are bounded reals.** Yaw is bounded to its limits and does not wrap: a motion
-  from 3.1 to -3.1 rad turns the long way round. (OMPL's SO2 would wrap, but then a straight
-  motion would no longer be the coordinate-wise interpolation that the policy file replays.)
+- **Coordinates.** Every coordinate is a bounded real, except the ``wrapped`` ones (a base
+  yaw): angles in ``[-pi, pi]`` that turn the shorter way round, as :mod:`common.straight_motion`
+  defines a straight motion (the policy file's definition too). With wrapped coordinates the
+  OMPL space is a compound of a real-vector space (the others, bounded) and one SO(2) per
+  wrapped coordinate, whose interpolation is that same shorter turn.
 - **Direct path first.** If the straight motion start -> goal is valid the planner is not called
   (``MotionResult.planner == "direct"``), as caelan's ``birrt`` does.
 - **Budget.** ``max_time`` (seconds) bounds the whole call: planning, then simplification in
@@ -43,6 +45,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
+from common.straight_motion import deltas, lerp, wrap_angle
 from workers import ompl_support
 
 ob, og, ou = ompl_support.ob, ompl_support.og, ompl_support.ou
@@ -100,9 +103,11 @@ class MotionResult:
 # -- edges ------------------------------------------------------------------------------------
 
 
-def segment_count(a: Sequence[float], b: Sequence[float], resolution: Sequence[float]) -> int:
+def segment_count(a: Sequence[float], b: Sequence[float], resolution: Sequence[float],
+                  wrapped: Sequence[int] = ()) -> int:
     """Number of steps ``n`` of the motion ``a -> b`` (see the module's resolution contract)."""
-    return max(1, math.ceil(max(abs(y - x) / r for x, y, r in zip(a, b, resolution)) - 1e-12))
+    return max(1, math.ceil(max(abs(d) / r for d, r in zip(deltas(a, b, wrapped), resolution))
+                            - 1e-12))
 
 
 def _bisection_order(n: int) -> list[int]:
@@ -129,15 +134,22 @@ _ORDER_CACHE: dict[int, list[int]] = {}
 
 
 def motion_is_valid(
-    a: Sequence[float], b: Sequence[float], is_valid: ValidityFn, resolution: Sequence[float]
+    a: Sequence[float], b: Sequence[float], is_valid: ValidityFn, resolution: Sequence[float],
+    wrapped: Sequence[int] = (),
 ) -> bool:
     """Whether the straight motion ``a -> b`` is valid (``a`` itself is assumed valid)."""
-    n = segment_count(a, b, resolution)
+    n = segment_count(a, b, resolution, wrapped)
     order = _ORDER_CACHE.get(n)
     if order is None:
         order = _bisection_order(n)
         if n <= 4096:
             _ORDER_CACHE[n] = order
+    if wrapped:
+        delta = deltas(a, b, wrapped)
+        for i in order:
+            if not is_valid(lerp(a, delta, i / n, wrapped)):
+                return False
+        return True
     delta = [y - x for x, y in zip(a, b)]
     for i in order:
         t = i / n
@@ -146,23 +158,26 @@ def motion_is_valid(
     return True
 
 
-def interpolate(path: Sequence[Sequence[float]], resolution: Sequence[float]) -> Iterator[Config]:
+def interpolate(path: Sequence[Sequence[float]], resolution: Sequence[float],
+                wrapped: Sequence[int] = ()) -> Iterator[Config]:
     """Every state the resolution contract checks along ``path``, in order, endpoints included."""
     if not path:
         return
     yield tuple(path[0])
     for a, b in zip(path, path[1:]):
-        n = segment_count(a, b, resolution)
-        for i in range(1, n + 1):
-            t = i / n
-            yield tuple(x + (y - x) * t for x, y in zip(a, b))
+        n = segment_count(a, b, resolution, wrapped)
+        delta = deltas(a, b, wrapped)
+        for i in range(1, n):
+            yield tuple(lerp(a, delta, i / n, wrapped))
+        yield tuple(b)
 
 
 def path_is_valid(
-    path: Sequence[Sequence[float]], is_valid: ValidityFn, resolution: Sequence[float]
+    path: Sequence[Sequence[float]], is_valid: ValidityFn, resolution: Sequence[float],
+    wrapped: Sequence[int] = (),
 ) -> bool:
-    """Whether every state of :func:`interpolate` ``(path, resolution)`` is valid."""
-    return all(is_valid(q) for q in interpolate(path, resolution))
+    """Whether every state of :func:`interpolate` ``(path, resolution, wrapped)`` is valid."""
+    return all(is_valid(q) for q in interpolate(path, resolution, wrapped))
 
 
 # -- planning ---------------------------------------------------------------------------------
@@ -189,17 +204,66 @@ class _MaxNormMotionValidator(ob.MotionValidator):
     C++ keeps it (or the world behind ``is_valid``) alive after the call.
     """
 
-    def __init__(self, si, dim: int, is_valid: ValidityFn, resolution: Sequence[float]) -> None:
+    def __init__(self, si, access: _StateAccess, is_valid: ValidityFn,
+                 resolution: Sequence[float]) -> None:
         super().__init__(si)
-        self.dim = dim
+        self.read = access.read
+        self.wrapped = access.wrapped
         self.is_valid = is_valid
         self.resolution = resolution
 
     def checkMotion(self, s1, s2, *_):  # noqa: N802 (OMPL's name)
-        dim = self.dim
-        a = [s1[i] for i in range(dim)]
-        b = [s2[i] for i in range(dim)]
-        return motion_is_valid(a, b, self.is_valid, self.resolution)
+        return motion_is_valid(self.read(s1), self.read(s2), self.is_valid, self.resolution,
+                               self.wrapped)
+
+
+class _StateAccess:
+    """The OMPL space of a configuration vector, and how its states read and write: a
+    real-vector space alone, or (with wrapped coordinates) a compound of a real-vector space for
+    the others and one SO(2) per wrapped coordinate. Holds no OMPL object."""
+
+    def __init__(self, dim: int, wrapped: Sequence[int]) -> None:
+        self.dim = dim
+        self.wrapped = tuple(wrapped)
+        self.real = tuple(i for i in range(dim) if i not in self.wrapped)
+
+    def space(self, limits: Limits):
+        real = ob.RealVectorStateSpace(len(self.real))
+        bounds = ob.RealVectorBounds(len(self.real))
+        for k, i in enumerate(self.real):
+            bounds.setLow(k, limits[i][0])
+            bounds.setHigh(k, limits[i][1])
+        real.setBounds(bounds)
+        if not self.wrapped:
+            return real
+        space = ob.CompoundStateSpace()
+        space.addSubspace(real, 1.0)
+        for _ in self.wrapped:
+            space.addSubspace(ob.SO2StateSpace(), 1.0)
+        return space
+
+    def read(self, s) -> list[float]:
+        if not self.wrapped:
+            return [s[i] for i in range(self.dim)]
+        q = [0.0] * self.dim
+        rv = s[0]
+        for k, i in enumerate(self.real):
+            q[i] = rv[k]
+        for k, i in enumerate(self.wrapped):
+            q[i] = s[1 + k].value
+        return q
+
+    def write(self, s, q: Sequence[float]) -> None:
+        if not self.wrapped:
+            for i in range(self.dim):
+                s[i] = q[i]
+            return
+        rv = s[0]
+        for k, i in enumerate(self.real):
+            rv[k] = q[i]
+        for k, i in enumerate(self.wrapped):
+            value = wrap_angle(q[i])
+            s[1 + k].value = -value if value == math.pi else value  # OMPL's SO(2) is [-pi, pi)
 
 
 THREADED_PLANNERS = frozenset({"PRM", "PRMstar", "LazyPRM", "LazyPRMstar", "SPARS", "SPARStwo"})
@@ -244,6 +308,7 @@ def plan_motion(
     try_direct: bool = True,
     cancel: threading.Event | None = None,
     planner_params: Mapping[str, str] | None = None,
+    wrapped: Sequence[int] = (),
 ) -> MotionResult:
     """Plan a valid path from ``start`` to ``goal`` within ``max_time`` seconds.
 
@@ -251,7 +316,8 @@ def plan_motion(
     :data:`JOINT_RESOLUTION` everywhere; pass :func:`default_resolution` for a robot with a base).
     ``planner`` is the name of an ``ompl.geometric`` planner (``"RRTConnect"``, ``"RRT"``,
     ``"BITstar"``, ``"KPIECE1"``, ...; not the :data:`THREADED_PLANNERS`) and ``planner_params``
-    its OMPL parameters (e.g. ``{"range": "0.5"}``). See the module docstring for the resolution,
+    its OMPL parameters (e.g. ``{"range": "0.5"}``); ``wrapped`` the indices of coordinates that
+    are wrapping angles (``RobotSpec.wrapped``). See the module docstring for the resolution,
     seed, budget and cancellation contracts.
     """
     t0 = time.perf_counter()
@@ -278,29 +344,25 @@ def plan_motion(
         return result("invalid_start")
     if not counter(goal):
         return result("invalid_goal")
-    if try_direct and motion_is_valid(start, goal, counter, res):
+    if try_direct and motion_is_valid(start, goal, counter, res, wrapped):
         return result("solved", (start, goal), "direct")
 
     def stop() -> bool:
         return time.perf_counter() >= deadline or (cancel is not None and cancel.is_set())
 
     ompl_support.reseed(seed)
-    space = ob.RealVectorStateSpace(dim)
-    bounds = ob.RealVectorBounds(dim)
-    for i, (lo, hi) in enumerate(limits):
-        bounds.setLow(i, lo)
-        bounds.setHigh(i, hi)
-    space.setBounds(bounds)
+    access = _StateAccess(dim, wrapped)
+    space = access.space(limits)
     si = ob.SpaceInformation(space)
-    si.setStateValidityChecker(lambda s: counter([s[i] for i in range(dim)]))
-    validator = _MaxNormMotionValidator(si, dim, counter, res)
+    read = access.read
+    si.setStateValidityChecker(lambda s: counter(read(s)))
+    validator = _MaxNormMotionValidator(si, access, counter, res)
     si.setMotionValidator(validator)
     si.setup()
     pdef = ob.ProblemDefinition(si)
     s_start, s_goal = space.allocState(), space.allocState()
-    for i in range(dim):
-        s_start[i] = start[i]
-        s_goal[i] = goal[i]
+    access.write(s_start, start)
+    access.write(s_goal, goal)
     pdef.setStartAndGoalStates(s_start, s_goal)
     algo = getattr(og, planner)(si)
     for key, value in (planner_params or {}).items():
@@ -325,7 +387,7 @@ def plan_motion(
 
         _simplify(og.PathSimplifier(si), path, stop_simplify)
         t_simp = time.perf_counter() - t1
-    waypoints = [tuple(s[i] for i in range(dim)) for s in path.getStates()]
+    waypoints = [tuple(read(s)) for s in path.getStates()]
     # OMPL paths start and end at copies of our states; keep the exact caller values.
     waypoints[0], waypoints[-1] = start, goal
     return result("solved", waypoints, planner, t_plan, t_simp)
