@@ -250,7 +250,7 @@ def add_client_commands(sub: argparse._SubParsersAction) -> None:
     server_options(watch)
     watch.set_defaults(run=_run(_watch))
 
-    fetch = sub.add_parser("fetch", help="download a problem's policy file (stamp-policy/1)")
+    fetch = sub.add_parser("fetch", help="download a problem's policy file (stamp-policy/2)")
     fetch.add_argument("id", help="the problem's id")
     fetch.add_argument("--out", required=True, metavar="FILE", help="where to write it")
     server_options(fetch)

@@ -81,16 +81,22 @@ def _cmd_render(args: argparse.Namespace) -> int:
         from workers.quiet_import import import_pybullet
 
         import_pybullet()
-        from workers.render import Camera, RenderError, default_camera, render_branch
+        from workers.render import (
+            Camera,
+            RenderError,
+            branch_path,
+            default_camera,
+            render_branch,
+        )
         from workers.replay import SceneLoadError
     except ImportError as exc:
         return _worker_import_error("render", exc)
     width, height = args.size
-    camera = default_camera(policy, width, height)
-    if args.camera is not None:
-        yaw, pitch, distance = args.camera
-        camera = Camera(camera.target, distance, yaw, pitch, width, height, camera.fov)
     try:
+        camera = default_camera(policy, width, height, branch_path(policy, args.branch))
+        if args.camera is not None:
+            yaw, pitch, distance = args.camera
+            camera = Camera(camera.target, distance, yaw, pitch, width, height, camera.fov)
         result = render_branch(
             policy, args.out, branch=args.branch, camera=camera, max_frames=args.max_frames,
             fps=args.fps,
@@ -132,7 +138,7 @@ def add_policy_commands(subparsers) -> None:
         "attachments, outcome probabilities and goal leaves. Exit code 0 valid, 1 invalid, "
         "2 unreadable.",
     )
-    validate.add_argument("policy_file", metavar="POLICY_FILE", help="a stamp-policy/1 JSON file")
+    validate.add_argument("policy_file", metavar="POLICY_FILE", help="a stamp-policy/2 JSON file")
     validate.add_argument("--json", action="store_true", help="print one JSON object")
     validate.add_argument("--time-limit", type=positive_float, default=math.inf, metavar="S",
                           help="stop replaying after S seconds (the file is then invalid)")
@@ -148,7 +154,7 @@ def add_policy_commands(subparsers) -> None:
         "renderer. --out NAME.gif writes a GIF, NAME.png numbered frames NAME_0000.png..., "
         "anything else a directory of frames.",
     )
-    render.add_argument("policy_file", metavar="POLICY_FILE", help="a stamp-policy/1 JSON file")
+    render.add_argument("policy_file", metavar="POLICY_FILE", help="a stamp-policy/2 JSON file")
     render.add_argument("--out", required=True, metavar="FILE", help="output .gif, .png or directory")
     render.add_argument("--branch", type=non_negative_int, default=0, metavar="N",
                         help="the N-th RTL path, depth first in file order (default 0)")

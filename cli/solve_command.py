@@ -179,7 +179,7 @@ def add_solve_commands(sub: argparse._SubParsersAction) -> None:
     solve.add_argument("--abstraction", choices=("eager", "lazy"), default="eager",
                        help="replan on new failure facts at once (default) or when no "
                             "refinement job is left")
-    solve.add_argument("--out", metavar="FILE", help="write the policy file (stamp-policy/1)")
+    solve.add_argument("--out", metavar="FILE", help="write the policy file (stamp-policy/2)")
     solve.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     solve.add_argument("-q", "--quiet", action="store_true", help="no progress line")
     add_security_arguments(solve, listens=True, connects=True)

@@ -1,4 +1,4 @@
-"""The policy file ``stamp-policy/1``: a refined policy tree as self-contained JSON.
+"""The policy file ``stamp-policy/2``: a refined policy tree as self-contained JSON.
 
 A program with PyBullet and the file alone can replay and check the policy (``workers.validate``
 does, ``stamp validate`` runs it). The format is documented in ``docs/policy-format.md``; this
@@ -9,7 +9,8 @@ writes them), the goal (abstract atoms and geometric conditions a replayed leaf 
 and the policy as nodes. A node is either a leaf (``goal``, ``dead_end``, ``cutoff`` or
 ``open``: the policy goes on below it but nothing below it is in the file) or has an edge: the
 ground action, whether it is refined, its values and joint-space trajectory (segments), and its
-outcomes, each with a probability, an abstract effect and a child node. Nodes may be shared (a
+outcomes, each with a probability, an abstract effect, the motion only it makes (a drift) and a
+child node. Nodes may be shared (a
 DAG, the design's merged equal nodes); cycles are refused.
 
 :func:`read_policy` checks the structure (types, required fields, references) and raises
@@ -41,10 +42,14 @@ from common.refinement import (
     Segment,
     Value,
 )
-from common.scene import Scene, body_from_plain, robot_from_plain
+from common.scene import Resource, Scene, body_from_plain, robot_from_plain
 
-FORMAT = "stamp-policy/1"
-"""The ``format`` field of every file this module writes and the only one it reads."""
+FORMAT = "stamp-policy/2"
+"""The ``format`` field of every file this module writes."""
+FORMAT_V1 = "stamp-policy/1"
+"""The previous version, still read: no outcome motions, no resources, and a base yaw that
+interpolates linearly (version 2 turns it the shorter way, :mod:`common.straight_motion`)."""
+READABLE_FORMATS = (FORMAT, FORMAT_V1)
 
 LeafKind = Literal["goal", "dead_end", "cutoff", "open"]
 LEAF_KINDS: tuple[str, ...] = ("goal", "dead_end", "cutoff", "open")
@@ -55,7 +60,8 @@ CONVENTIONS = {
     "pose": "[px, py, pz, qx, qy, qz, qw]",
     "configuration": "base coordinates (mobile: x, y, yaw; flying: x, y, z, yaw), then the "
     "scene robot's active_joints in order",
-    "interpolation": "straight (coordinate-wise linear) between consecutive waypoints",
+    "interpolation": "straight (coordinate-wise linear) between consecutive waypoints; a "
+    "base yaw turns the shorter way, wrapping at +-pi",
     "grasp": "pose of the held object in the end-effector (robot.ee_link) frame",
 }
 """Informational block written into every file (readers ignore it)."""
@@ -87,6 +93,8 @@ class PolicyOutcome:
     probability: float
     effect: Effect
     child: int
+    segments: tuple[Segment, ...] = ()
+    """The motion only this outcome makes after the edge's trajectory (a drift), or none."""
 
 
 @dataclass(frozen=True)
@@ -123,6 +131,13 @@ class PolicyFile:
     nodes: tuple[PolicyNode, ...]
     problem: tuple[tuple[str, str], ...] = ()
     stats: tuple[tuple[str, Any], ...] = field(default=())
+    format: str = FORMAT
+
+    @property
+    def wrapped(self) -> tuple[int, ...]:
+        """The configuration coordinates that wrap at ``±pi`` in this file's straight motions
+        (none in a version 1 file)."""
+        return () if self.format == FORMAT_V1 else self.scene.robot.wrapped
 
     def node(self, node_id: int) -> PolicyNode:
         """The node with id ``node_id``; ``KeyError`` if none."""
@@ -177,6 +192,14 @@ def _value_to_plain(value: Value) -> Any:
     return value if isinstance(value, str) else list(value)
 
 
+def _outcome_to_plain(o: PolicyOutcome) -> dict:
+    data = {"name": o.name, "probability": o.probability, "effect": o.effect.to_plain(),
+            "child": o.child}
+    if o.segments:
+        data["segments"] = [s.to_plain() for s in o.segments]
+    return data
+
+
 def policy_to_plain(policy: PolicyFile) -> dict:
     """The JSON object of ``policy`` (see ``docs/policy-format.md``)."""
     nodes = []
@@ -190,15 +213,7 @@ def policy_to_plain(policy: PolicyFile) -> dict:
                 "refined": e.refined,
                 "values": [[k, _value_to_plain(v)] for k, v in e.values],
                 "segments": [s.to_plain() for s in e.segments],
-                "outcomes": [
-                    {
-                        "name": o.name,
-                        "probability": o.probability,
-                        "effect": o.effect.to_plain(),
-                        "child": o.child,
-                    }
-                    for o in e.outcomes
-                ],
+                "outcomes": [_outcome_to_plain(o) for o in e.outcomes],
             }
         nodes.append(
             {
@@ -304,8 +319,11 @@ def _read_scene(f: _Fields) -> Scene:
     bodies = tuple(b.convert(body_from_plain) for b in f.get("bodies").items())
     robot = f.get("robot").convert(robot_from_plain)
     metadata = f.get("metadata", optional=True)
+    listed = f.get("resources", optional=True)
+    resources = () if listed.value is None else tuple(
+        r.convert(Resource.from_plain) for r in listed.items())
     return f.convert(lambda _: Scene(bodies, robot, tuple(
-        (str(k), str(v)) for k, v in (metadata.value or ()))))
+        (str(k), str(v)) for k, v in (metadata.value or ())), resources))
 
 
 def _read_goal(f: _Fields) -> Goal:
@@ -344,6 +362,16 @@ def _read_held(f: _Fields) -> HeldObject | None:
     return HeldObject(parts[0].string(), Pose.from_list(parts[1].numbers(7)))
 
 
+def _read_segments(f: _Fields) -> tuple[Segment, ...]:
+    segments = []
+    for s in f.items():
+        path = tuple(q.numbers() for q in s.get("path").items())
+        if not path:
+            raise s.fail("a segment needs at least one waypoint", "path")
+        segments.append(Segment(path, _read_held(s.get("held"))))
+    return tuple(segments)
+
+
 def _read_edge(f: _Fields) -> PolicyEdge:
     action = f.get("action")
     ref = ActionRef(action.get("schema").string(), action.get("args").strings())
@@ -354,21 +382,18 @@ def _read_edge(f: _Fields) -> PolicyEdge:
             raise v.fail("must be [name, value]")
         raw = pair[1]
         values.append((pair[0].string(), raw.string() if isinstance(raw.value, str) else raw.numbers()))
-    segments = []
-    for s in f.get("segments").items():
-        path = tuple(q.numbers() for q in s.get("path").items())
-        if not path:
-            raise s.fail("a segment needs at least one waypoint", "path")
-        segments.append(Segment(path, _read_held(s.get("held"))))
+    segments = _read_segments(f.get("segments"))
     outcomes = []
     for o in f.get("outcomes").items():
         effect = o.get("effect")
+        drift = o.get("segments", optional=True)
         outcomes.append(
             PolicyOutcome(
                 o.get("name").string(),
                 o.get("probability").number(),
                 Effect(effect.get("add").strings(), effect.get("delete").strings()),
                 o.get("child").integer(),
+                () if drift.value is None else _read_segments(drift),
             )
         )
     if not outcomes:
@@ -452,12 +477,17 @@ def _check_dimensions(source: str, scene: Scene, nodes: Sequence[PolicyNode]) ->
                 raise PolicyFormatError(
                     source, f"nodes[{i}].state.robot",
                     f"{size} values, but the robot {robot.name!r} has {robot.dimension}")
-        for j, segment in enumerate(n.edge.segments if n.edge else ()):
-            for k, q in enumerate(segment.path):
-                if len(q) != robot.dimension:
-                    raise PolicyFormatError(
-                        source, f"nodes[{i}].edge.segments[{j}].path[{k}]",
-                        f"{len(q)} values, but the robot {robot.name!r} has {robot.dimension}")
+        pieces = [(f"nodes[{i}].edge.segments", n.edge.segments)] if n.edge else []
+        for m, o in enumerate(n.edge.outcomes if n.edge else ()):
+            pieces.append((f"nodes[{i}].edge.outcomes[{m}].segments", o.segments))
+        for where, segments in pieces:
+            for j, segment in enumerate(segments):
+                for k, q in enumerate(segment.path):
+                    if len(q) != robot.dimension:
+                        raise PolicyFormatError(
+                            source, f"{where}[{j}].path[{k}]",
+                            f"{len(q)} values, but the robot {robot.name!r} has "
+                            f"{robot.dimension}")
 
 
 def _first_non_finite(data: Any) -> str | None:
@@ -485,8 +515,9 @@ def policy_from_plain(data: Any, source: str = "<policy>") -> PolicyFile:
         raise PolicyFormatError(source, bad, "every number must be finite (not NaN or "
                                              "infinite)")
     fmt = data.get("format")
-    if fmt != FORMAT:
-        raise PolicyFormatError(source, "format", f"expected {FORMAT!r}, got {fmt!r}")
+    if fmt not in READABLE_FORMATS:
+        raise PolicyFormatError(source, "format", f"expected {FORMAT!r} (or {FORMAT_V1!r}), "
+                                                  f"got {fmt!r}")
     scene = _read_scene(top.get("scene"))
     goal = _read_goal(top.get("goal"))
     root = top.get("root").integer()
@@ -508,6 +539,7 @@ def policy_from_plain(data: Any, source: str = "<policy>") -> PolicyFile:
         nodes,
         tuple((str(k), str(v)) for k, v in problem.items()),
         tuple(stats.items()),
+        fmt,
     )
 
 
@@ -586,5 +618,6 @@ def _edge_of(conc: ActionConcretization, children: Sequence[tuple[Any, int]]) ->
         True,
         conc.values,
         conc.segments,
-        tuple(PolicyOutcome(o.name, o.probability, o.effect, child) for o, child in children),
+        tuple(PolicyOutcome(o.name, o.probability, o.effect, child, o.segments)
+              for o, child in children),
     )

@@ -147,20 +147,30 @@ class Segment:
 
 @dataclass(frozen=True)
 class OutcomeState:
-    """The concrete successor of one abstract outcome of a refined action."""
+    """The concrete successor of one abstract outcome of a refined action.
+
+    ``segments`` is the motion only this outcome makes after the action's trajectory (a UAV
+    that drifts to a neighbouring location: the drift, planned collision-free), starting where
+    the trajectory ends; ``state`` then starts where it ends. Usually empty: the outcomes differ
+    in what they change, not in where the robot goes.
+    """
 
     name: str
     probability: float
     effect: Effect
     state: ConcreteState
+    segments: tuple[Segment, ...] = ()
 
     def to_plain(self) -> dict:
-        return {
+        data = {
             "name": self.name,
             "probability": self.probability,
             "effect": self.effect.to_plain(),
             "state": self.state.to_plain(),
         }
+        if self.segments:
+            data["segments"] = [s.to_plain() for s in self.segments]
+        return data
 
     @classmethod
     def from_plain(cls, data: Mapping) -> OutcomeState:
@@ -169,6 +179,7 @@ class OutcomeState:
             float(data["probability"]),
             Effect.from_plain(data["effect"]),
             ConcreteState.from_plain(data["state"]),
+            tuple(Segment.from_plain(s) for s in data.get("segments", ())),
         )
 
 

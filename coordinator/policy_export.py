@@ -1,4 +1,4 @@
-"""The refined DAG of a solve as a ``stamp-policy/1`` file (``stamp solve --out``).
+"""The refined DAG of a solve as a ``stamp-policy/2`` file (``stamp solve --out``).
 
 Every DAG node becomes a policy node with its concrete state and abstract atoms; a refined node
 gets its edge (action, values, trajectory, and one outcome per named outcome with its probability,
@@ -32,7 +32,8 @@ def policy_file(solve: SolveState) -> PolicyFile:
         conc = n.edge.concretization
         effects = {o.name: o.effect for o in solve.instance.outcomes(conc.action)}
         outcomes = tuple(
-            PolicyOutcome(o.name, o.probability, effects[o.name], child.id)
+            PolicyOutcome(o.name, o.probability, effects[o.name], child.id,
+                          conc.outcome(o.name).segments)
             for o, child in n.edge.children
         )
         edge = PolicyEdge(conc.action, True, conc.values, conc.segments, outcomes)

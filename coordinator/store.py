@@ -1,7 +1,7 @@
 """The service's durable problems: SQLite (stdlib ``sqlite3``, WAL mode) at one file.
 
 One row per submitted problem: its request as submitted, status and times, and once it has
-ended its summary, coverage timeline, error and final policy file (``stamp-policy/1`` JSON,
+ended its summary, coverage timeline, error and final policy file (``stamp-policy/2`` JSON,
 zlib-compressed). The request is written before the submission is acknowledged, so a problem
 the service said it took survives a crash; a problem that was ``queued`` or ``running`` when
 the service died is queued again at the next start (:meth:`ProblemStore.unfinished`) and

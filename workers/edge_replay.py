@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 from common.concrete_state import ConcreteState, HeldObject, Pose
 from common.policy_file import PolicyEdge, PolicyNode
 from common.scene import RobotSpec
+from common.straight_motion import deltas, lerp
 
 if TYPE_CHECKING:
     from workers.replay import ReplayWorld
@@ -67,20 +68,23 @@ def replay_steps(spec: RobotSpec) -> tuple[float, ...]:
     return tuple(base) + (MAX_JOINT_STEP,) * len(spec.active_joints)
 
 
-def substeps(a: Sequence[float], b: Sequence[float], steps: Sequence[float]) -> int:
+def substeps(a: Sequence[float], b: Sequence[float], steps: Sequence[float],
+             wrapped: Sequence[int] = ()) -> int:
     """Into how many steps the straight motion from ``a`` to ``b`` is cut (at least 1)."""
     return max(1, math.ceil(max(
-        (abs(y - x) / s for x, y, s in zip(a, b, steps)), default=0.0) - 1e-9))
+        (abs(d) / s for d, s in zip(deltas(a, b, wrapped), steps)), default=0.0) - 1e-9))
 
 
 class EdgeReplay:
     """Replays one edge from its node's state; collects its errors."""
 
-    def __init__(self, world: ReplayWorld, deadline: float) -> None:
+    def __init__(self, world: ReplayWorld, deadline: float, wrapped: Sequence[int] = ()
+                 ) -> None:
         self.world = world
         self.steps = replay_steps(world.scene.robot)
         self.deadline = deadline
         self.spec = world.scene.robot
+        self.wrapped = tuple(wrapped)
 
     def run(self, state: ConcreteState, edge: PolicyEdge, children: dict[int, PolicyNode]
             ) -> list[str]:
@@ -110,17 +114,7 @@ class EdgeReplay:
                 if error:
                     return [error]
             held = segment.held
-            for i, q in enumerate(segment.path):
-                bad = [
-                    j for j, (v, (lo, hi)) in enumerate(zip(q, world.joint_limits))
-                    if not lo - 1e-9 <= v <= hi + 1e-9
-                ]
-                if len(q) != len(world.joint_limits):
-                    dims = len(world.joint_limits)
-                    return [f"{where} waypoint {i} has {len(q)} coordinates, the robot {dims}"]
-                if bad:
-                    return [f"{where} waypoint {i} is outside the limits of coordinate {bad[0]}"]
-            error = self._replay(segment.path, held, where)
+            error = self._limits(segment.path, where) or self._replay(segment.path, held, where)
             if error:
                 return [error]
             q_prev = segment.path[-1]
@@ -133,9 +127,46 @@ class EdgeReplay:
                 errors.append(f"outcome {o.name}: child n{child.id} of a refined edge has no "
                               "concrete state")
                 continue
+            q_end = q_prev
+            if o.segments:
+                error = self._outcome_motion(o.segments, q_prev, held)
+                if error:
+                    errors.append(f"outcome {o.name}: {error}")
+                    continue
+                q_end = o.segments[-1].path[-1]
             errors += [f"outcome {o.name}: child n{child.id}: {e}"
-                       for e in self._child(child.state, q_prev, held, free, hidden)]
+                       for e in self._child(child.state, q_end, held, free, hidden)]
         return errors
+
+    def _limits(self, path, where: str) -> str | None:
+        """Why a waypoint of ``path`` is of the wrong size or outside the limits, or ``None``."""
+        limits = self.world.joint_limits
+        for i, q in enumerate(path):
+            if len(q) != len(limits):
+                return f"{where} waypoint {i} has {len(q)} coordinates, the robot {len(limits)}"
+            bad = [j for j, (v, (lo, hi)) in enumerate(zip(q, limits))
+                   if not lo - 1e-9 <= v <= hi + 1e-9]
+            if bad:
+                return f"{where} waypoint {i} is outside the limits of coordinate {bad[0]}"
+        return None
+
+    def _outcome_motion(self, segments, q_start, held: HeldObject | None) -> str | None:
+        """Replay the motion only one outcome makes (a drift) from the trajectory's end
+        ``q_start``, the attachment unchanged; why it is not valid, or ``None``."""
+        q_prev = q_start
+        for k, segment in enumerate(segments):
+            where = f"motion segment {k}"
+            gap = _gap(segment.path[0], q_prev)
+            if gap > CONFIG_TOL:
+                return (f"{where} starts {gap:.4g} away from the end of the trajectory"
+                        if k == 0 else f"{where} starts {gap:.4g} away from where the last ended")
+            if not _same_held(held, segment.held):
+                return f"{where} changes what the gripper holds (an outcome's motion cannot)"
+            error = self._limits(segment.path, where) or self._replay(segment.path, held, where)
+            if error:
+                return error
+            q_prev = segment.path[-1]
+        return None
 
     def _attachment(self, held, new, free, movable, where) -> str | None:
         world = self.world
@@ -159,13 +190,15 @@ class EdgeReplay:
 
     def _replay(self, path, held: HeldObject | None, where: str) -> str | None:
         world = self.world
+        wrapped = self.wrapped
         for i, (a, b) in enumerate(zip(path, path[1:] or path)):
-            n = substeps(a, b, self.steps)
+            n = substeps(a, b, self.steps, wrapped)
+            delta = deltas(a, b, wrapped)
             for s in range(0 if i == 0 else 1, n + 1):
                 if time.monotonic() > self.deadline:
                     return "validation ran out of time"
                 t = s / n
-                q = [x + (y - x) * t for x, y in zip(a, b)]
+                q = lerp(a, delta, t, wrapped)
                 world.set_config(q)
                 if held is not None:
                     world.carry(held)

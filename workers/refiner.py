@@ -87,11 +87,14 @@ class RefinerContractError(RuntimeError):
 
 def concretization(action: ActionRef, values: Sequence[tuple[str, Any]],
                    segments: Sequence[Segment], successors: Mapping[str, ConcreteState],
-                   outcomes: Outcomes) -> ActionConcretization:
+                   outcomes: Outcomes,
+                   outcome_segments: Mapping[str, Sequence[Segment]] | None = None,
+                   ) -> ActionConcretization:
     """The concretization of ``action`` with ``values`` and ``segments`` whose outcomes are
     ``outcomes`` (names, probabilities and effects as given), each with its concrete successor
-    from ``successors`` (by name); :class:`RefinerContractError` naming an outcome the refiner
-    has no successor for (the job's action has an outcome this refiner does not know)."""
+    from ``successors`` (by name) and the motion only it makes (``outcome_segments``, by name;
+    none by default); :class:`RefinerContractError` naming an outcome the refiner has no
+    successor for (the job's action has an outcome this refiner does not know)."""
     missing = [o.name for o in outcomes if o.name not in successors]
     if missing:
         raise RefinerContractError(
@@ -99,7 +102,9 @@ def concretization(action: ActionRef, values: Sequence[tuple[str, Any]],
             f"{sorted(successors)})")
     return ActionConcretization(
         action, tuple(values), tuple(segments),
-        tuple(OutcomeState(o.name, o.probability, o.effect, successors[o.name]) for o in outcomes))
+        tuple(OutcomeState(o.name, o.probability, o.effect, successors[o.name],
+                           tuple((outcome_segments or {}).get(o.name, ())))
+              for o in outcomes))
 
 
 RefinerLibrary = Mapping[str, ActionRefiner]

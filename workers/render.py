@@ -32,6 +32,7 @@ import pybullet as p
 
 from common.concrete_state import HeldObject
 from common.policy_file import FilePath, PolicyFile, iter_paths
+from common.straight_motion import deltas, lerp
 from workers.replay import ReplayWorld, load_replay_world
 
 log = logging.getLogger(__name__)
@@ -54,14 +55,28 @@ class Camera:
     fov: float = 50.0
 
 
-def default_camera(policy: PolicyFile, width: int = 320, height: int = 240) -> Camera:
-    """A camera on the robot's base and the movable bodies' initial positions."""
-    points = [policy.scene.robot.base_pose.position]
+def default_camera(policy: PolicyFile, width: int = 320, height: int = 240,
+                   path: FilePath | None = None) -> Camera:
+    """A camera on the robot's base and the movable bodies' initial positions, and on where a
+    mobile or flying robot's base goes along ``path``."""
+    robot = policy.scene.robot
+    points = [robot.base_pose.position]
     points += [b.pose.position for b in policy.scene.bodies if b.movable]
+    if path is not None and robot.base_dims:
+        index = policy.index
+        for node_id in path.nodes[:-1]:
+            edge = index[node_id].edge
+            for segment in (edge.segments + tuple(s for o in edge.outcomes for s in o.segments)
+                            if edge is not None else ()):
+                for q in segment.path:
+                    base = robot.base_from_vector(q)
+                    if base is not None:
+                        points.append(base[0])
     cx = sum(q[0] for q in points) / len(points)
     cy = sum(q[1] for q in points) / len(points)
+    cz = 0.1 if not robot.base_dims else sum(q[2] for q in points) / len(points)
     spread = max(math.dist((cx, cy), q[:2]) for q in points)
-    return Camera((cx, cy, 0.1), max(1.2, 2.2 * spread + 0.6), width=width, height=height)
+    return Camera((cx, cy, cz), max(1.2, 2.2 * spread + 0.6), width=width, height=height)
 
 
 @dataclass(frozen=True)
@@ -72,7 +87,8 @@ class Frame:
     held: HeldObject | None
 
 
-def _branch(policy: PolicyFile, branch: int) -> FilePath:
+def branch_path(policy: PolicyFile, branch: int) -> FilePath:
+    """RTL path ``branch`` (depth first, file order, from 0); :class:`RenderError` if none."""
     if branch < 0:
         raise RenderError("branch numbers start at 0")
     path = next(itertools.islice(iter_paths(policy), branch, None), None)
@@ -84,16 +100,20 @@ def _branch(policy: PolicyFile, branch: int) -> FilePath:
 
 def _frames(world: ReplayWorld, policy: PolicyFile, path: FilePath, step: float
             ) -> Iterator[tuple[Frame, bool]]:
-    """(frame, is a node or segment boundary) along the path; loads node states as it goes."""
+    """(frame, is a node or segment boundary) along the path; loads node states as it goes.
+    An outcome's own motion (a drift) is drawn after the trajectory, for the outcome the path
+    follows."""
     index = policy.index
-    for node_id in path.nodes[:-1]:
+    wrapped = policy.wrapped
+    for node_id, outcome in zip(path.nodes[:-1], path.outcomes):
         node = index[node_id]
         edge = node.edge
         if edge is None or not edge.refined or node.state is None:
             return
         world.load_state(node.state)
         held = node.state.held
-        for segment in edge.segments:
+        followed = next((o for o in edge.outcomes if o.name == outcome), None)
+        for segment in edge.segments + (followed.segments if followed else ()):
             if held is not None and segment.held is None:  # release where the gripper is
                 world.set_config(segment.path[0])
                 world.carry(held)
@@ -101,10 +121,10 @@ def _frames(world: ReplayWorld, policy: PolicyFile, path: FilePath, step: float
             pts = segment.path
             yield Frame(pts[0], held), True
             for a, b in itertools.pairwise(pts):
-                n = max(1, math.ceil(max(abs(y - x) for x, y in zip(a, b)) / step))
+                delta = deltas(a, b, wrapped)
+                n = max(1, math.ceil(max(abs(d) for d in delta) / step))
                 for s in range(1, n + 1):
-                    t = s / n
-                    yield Frame(tuple(x + (y - x) * t for x, y in zip(a, b)), held), s == n
+                    yield Frame(tuple(lerp(a, delta, s / n, wrapped)), held), s == n
 
 
 def _render(world: ReplayWorld, frame: Frame, camera: Camera) -> bytes:
@@ -180,8 +200,8 @@ def render_branch(
     """
     if max_frames < 1:
         raise RenderError("max_frames must be at least 1")
-    path = _branch(policy, branch)
-    camera = camera or default_camera(policy)
+    path = branch_path(policy, branch)
+    camera = camera or default_camera(policy, path=path)
     world = load_replay_world(policy.scene)
     try:
         # Two passes: the first (no drawing) to choose the frames, the second draws them as the

@@ -32,7 +32,15 @@ def estimated_states(policy: PolicyFile, node_ids: Iterable[int]) -> dict[int, i
     """How many states replaying each node's edge checks (counted without PyBullet)."""
     steps = replay_steps(policy.scene.robot)
     index = policy.index
-    return {node_id: sum(substeps(a, b, steps) for segment in index[node_id].edge.segments
+    wrapped = policy.wrapped
+
+    def segments(edge):
+        yield from edge.segments
+        for o in edge.outcomes:
+            yield from o.segments
+
+    return {node_id: sum(substeps(a, b, steps, wrapped)
+                         for segment in segments(index[node_id].edge)
                          for a, b in zip(segment.path, segment.path[1:]))
             for node_id in node_ids}
 
@@ -50,7 +58,7 @@ def check_edges(policy: PolicyFile, node_ids: Sequence[int], *, deadline: float,
     if jobs <= 1 or sum(sizes.values()) < PARALLEL_MIN_STATES:
         world = load_replay_world(policy.scene)
         try:
-            replay = EdgeReplay(world, deadline)
+            replay = EdgeReplay(world, deadline, policy.wrapped)
             return {n: _check(replay, policy, n) for n in node_ids}
         finally:
             world.close()
@@ -82,7 +90,8 @@ def _start_process(policy: PolicyFile, deadline: float) -> None:
     from workers.replay import load_replay_world
 
     try:
-        _process = EdgeReplay(load_replay_world(policy.scene), deadline), policy
+        _process = (EdgeReplay(load_replay_world(policy.scene), deadline, policy.wrapped),
+                    policy)
     except Exception:  # noqa: BLE001 - the parent reports a bad scene; a pool must not die here
         _process = None
 

@@ -19,6 +19,8 @@ from the file alone (:mod:`workers.replay`, not the refiners' code) and checks:
   in a child (an outcome that observes it, e.g. a drawer found to hold a can); the replay then
   puts it there and checks that it penetrates nothing (scene bodies, the robot at the
   trajectory's end, the held object);
+- **resources** (a UAV's battery, :mod:`workers.resource_check`): every edge uses what its
+  motions use, no level goes below 0, and every child states the level the replay leaves;
 - **goal leaves**: a leaf marked ``goal`` has a concrete state meeting the file's goal conditions
   and, when the file gives its abstract atoms, holds the goal atoms.
 
@@ -40,6 +42,7 @@ from pathlib import Path
 
 from common.policy_file import FilePath, PolicyEdge, PolicyFile, PolicyNode, read_policy
 from workers.replay_pool import check_edges
+from workers.resource_check import resource_errors
 
 PROBABILITY_TOL = 1e-6
 """How far from 1 an edge's outcome probabilities may sum."""
@@ -151,6 +154,11 @@ def validate_policy(policy: PolicyFile, *, max_time: float = math.inf, jobs: int
         for message in replayed.get(node_id, ()):
             report(node_id, message, edge)
             ok = False
+        if edge.refined and node.state is not None and policy.scene.resources:
+            children = {o.child: index[o.child] for o in edge.outcomes}
+            for message in resource_errors(policy.scene, node, edge, children):
+                report(node_id, message, edge)
+                ok = False
         edge_ok[node_id] = ok and edge.refined
     covered: dict[int, float] = {}
     checked: dict[int, int] = {}

@@ -8,7 +8,7 @@ from typing import Any
 
 def dag_view(policy: dict[str, Any]) -> dict[str, Any]:
     """The nodes (id, depth from the root, leaf kind or ``None``, the action when refined) and
-    edges (parent, child, action, outcome, probability, refined) of a ``stamp-policy/1``
+    edges (parent, child, action, outcome, probability, refined) of a ``stamp-policy/2``
     file's plain form, and its coverage."""
     nodes = {n["id"]: n for n in policy["nodes"]}
     depth = {policy["root"]: 0}

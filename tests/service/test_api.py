@@ -121,7 +121,7 @@ def test_a_queued_problem_has_no_policy_yet_and_an_ended_one_cannot_be_cancelled
     running = server.get(f"/v1/problems/{first}").json()
     assert running["status"] == "running"
     policy = server.get(f"/v1/problems/{first}/policy").json()
-    assert policy["format"] == "stamp-policy/1" and policy["stats"]["coverage"] == 0.0
+    assert policy["format"] == "stamp-policy/2" and policy["stats"]["coverage"] == 0.0
     assert server.delete(f"/v1/problems/{first}").json()["status"] == "cancelled"
 
 

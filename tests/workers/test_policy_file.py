@@ -68,7 +68,7 @@ def test_round_trip_is_exact(tmp_path):
     write_policy(policy, path)
     assert read_policy(path) == policy
     data = json.loads(path.read_text())
-    assert data["format"] == FORMAT == "stamp-policy/1"
+    assert data["format"] == FORMAT == "stamp-policy/2"
     assert data["scene"]["robot"]["urdf"]["path"] == "franka_panda/panda.urdf"
     assert data["nodes"][0]["edge"]["name"] == "(pick can1 g t)"
 

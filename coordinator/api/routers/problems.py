@@ -90,11 +90,11 @@ def cancel_problem(problem_id: ExistingId, service: ServiceDep) -> Any:
 
 @router.get("/{problem_id}/policy", response_class=Response,
             responses={200: {"content": {"application/json": {}},
-                             "description": "the stamp-policy/1 file as it stands"},
+                             "description": "the stamp-policy/2 file as it stands"},
                        404: {"description": "no such problem"},
                        409: {"description": "no policy yet (the root solve has not ended)"}})
 def get_policy(problem_id: ExistingId, service: ServiceDep) -> Response:
-    """The ``stamp-policy/1`` file at any moment: while the solve runs, the refined part so
+    """The ``stamp-policy/2`` file at any moment: while the solve runs, the refined part so
     far (``stamp validate`` passes on it, with ``covered_probability`` the coverage of that
     moment); once it has ended, the final one."""
     try:
