@@ -33,6 +33,7 @@ def last_json(stdout: str) -> dict:
 @pytest.mark.parametrize("domain, problem, limit", [
     ("cluttered_table", "cluttered-15", 120),
     ("find_the_can", "find-the-can", 60),
+    ("aircraft_inspection", "aircraft-4", 60),
 ])
 def test_solve_then_validate(tmp_path: Path, domain: str, problem: str, limit: int):
     out = tmp_path / "p.json"
@@ -96,7 +97,7 @@ def test_domains_lists_both_domains_with_problems():
     run = stamp("domains", "--json", timeout=60)
     assert run.returncode == 0, run.stderr
     domains = {d["name"]: d for d in last_json(run.stdout)}
-    assert {"cluttered_table", "find_the_can"} <= set(domains)
+    assert {"aircraft_inspection", "cluttered_table", "find_the_can"} <= set(domains)
     names = {p["name"] for p in domains["cluttered_table"]["problems"]}
     assert {"cluttered-15", "cluttered-20", "cluttered-25"} <= names
     assert any(p["name"] == "find-the-can" for p in domains["find_the_can"]["problems"])
