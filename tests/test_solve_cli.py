@@ -30,12 +30,14 @@ def last_json(stdout: str) -> dict:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("domain, problem, limit", [
-    ("cluttered_table", "cluttered-15", 120),
-    ("find_the_can", "find-the-can", 60),
-    ("aircraft_inspection", "aircraft-4", 60),
+@pytest.mark.parametrize("domain, problem, limit, every_path", [
+    ("cluttered_table", "cluttered-15", 120, True),
+    ("find_the_can", "find-the-can", 60, True),
+    # Its plans have a horizon: paths cut off there reach no goal and are never refined.
+    ("aircraft_inspection", "aircraft-4", 60, False),
 ])
-def test_solve_then_validate(tmp_path: Path, domain: str, problem: str, limit: int):
+def test_solve_then_validate(tmp_path: Path, domain: str, problem: str, limit: int,
+                             every_path: bool):
     out = tmp_path / "p.json"
     run = stamp("solve", domain, "--problem", problem, "--seed", "1", "--workers", "2",
                 "--time-limit", str(limit), "--json", "--out", str(out))
@@ -43,7 +45,10 @@ def test_solve_then_validate(tmp_path: Path, domain: str, problem: str, limit: i
     report = last_json(run.stdout)
     assert report["status"] == "solved", report
     assert report["coverage"] == pytest.approx(report["goal_probability"])
-    assert report["refined_paths"] == report["total_paths"] > 0
+    if every_path:
+        assert report["refined_paths"] == report["total_paths"] > 0
+    else:
+        assert 0 < report["refined_paths"] < report["total_paths"]
     assert report["time_s"] < limit
     times = [t for t, _ in report["timeline"]]
     coverage = [c for _, c in report["timeline"]]

@@ -118,8 +118,7 @@ def make_refiners(world: World, params: Mapping[str, Any]) -> dict[str, ActionRe
     def level_of(state: ConcreteState) -> float:
         return float(state.flag(BATTERY_FLAG, 0.0))
 
-    def ends(ctx: RefineContext, level: float, ends_at: Mapping[str, tuple[str, float]]
-             ) -> Failure | None:
+    def ends(ctx: RefineContext, ends_at: Mapping[str, tuple[str, float]]) -> Failure | None:
         """A battery-low failure unless every outcome's end (place, level) can reach the dock."""
         for name, (place, left) in ends_at.items():
             need = reserve(place, ctx)
@@ -127,8 +126,6 @@ def make_refiners(world: World, params: Mapping[str, Any]) -> dict[str, ActionRe
                 return Failure((), f"no route from {place} to the dock")
             if left < need:
                 return Failure((BATTERY_LOW,), f"outcome {name} would leave {left:.3f} at "
-                               f"{place}, {need:.3f} short of the dock's {need:.3f}"
-                               if left < 0 else f"outcome {name} would leave {left:.3f} at "
                                f"{place}, less than the {need:.3f} back to the dock")
         return None
 
@@ -143,7 +140,7 @@ def make_refiners(world: World, params: Mapping[str, Any]) -> dict[str, ActionRe
             return
         level = level_of(state) - used(main)
         drifted = level - used(blown)
-        failure = ends(ctx, level, {"arrived": (to, level), "drifted": (drift, drifted)})
+        failure = ends(ctx, {"arrived": (to, level), "drifted": (drift, drifted)})
         if failure is not None:
             yield failure
             return
@@ -165,7 +162,7 @@ def make_refiners(world: World, params: Mapping[str, Any]) -> dict[str, ActionRe
             return
         level = level_of(state) - used(scan)
         drifted = level - used(blown)
-        failure = ends(ctx, level, {"clear": (spot, level), "clear_drifted": (drift, drifted)})
+        failure = ends(ctx, {"clear": (spot, level), "clear_drifted": (drift, drifted)})
         if failure is not None:
             yield failure
             return
