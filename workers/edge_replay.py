@@ -136,6 +136,10 @@ class EdgeReplay:
                 q_end = o.segments[-1].path[-1]
             errors += [f"outcome {o.name}: child n{child.id}: {e}"
                        for e in self._child(child.state, q_end, held, free, hidden)]
+            if o.segments:  # the next outcome starts where the trajectory ended
+                world.set_config(q_prev)
+                if held is not None:
+                    world.carry(held)
         return errors
 
     def _limits(self, path, where: str) -> str | None:

@@ -166,3 +166,23 @@ def test_policy_from_a_refined_path_branches_at_every_outcome():
     assert policy.node(2).atoms == ("(crushed can1)", "(handempty)")
     failed = RefinementResult("j", 0, "failed", (pick,))
     assert policy_from_path(job, failed, goal=bin_goal("can1")).node(1).leaf == "open"
+
+
+def test_a_version_1_file_is_still_read_with_its_linear_yaw(tmp_path):
+    from common.scene import Scene
+    from workers.scenes import box_world
+
+    flying = Scene(box_world(0).bodies, box_world(0).robot)
+    root = ConcreteState(flying.robot.home_config())
+    policy = PolicyFile(flying, bin_goal("can1"), 0, (PolicyNode(0, root, None, "goal"),))
+    path = tmp_path / "p.json"
+    write_policy(policy, path)
+    assert read_policy(path).wrapped == (3,)  # version 2: the UAV's yaw wraps
+    data = json.loads(path.read_text())
+    data["format"] = "stamp-policy/1"
+    path.write_text(json.dumps(data))
+    assert read_policy(path).wrapped == ()
+    data["format"] = "stamp-policy/3"
+    path.write_text(json.dumps(data))
+    with pytest.raises(PolicyFormatError, match="format"):
+        read_policy(path)
