@@ -135,8 +135,10 @@ def _render(world: ReplayWorld, frame: Frame, camera: Camera) -> bytes:
         camera.target, camera.distance, camera.yaw, camera.pitch, 0.0, 2,
         physicsClientId=world.client,
     )
+    # Clip planes that follow the distance: a hangar seen from 18 m must not lose its far half.
     projection = p.computeProjectionMatrixFOV(
-        camera.fov, camera.width / camera.height, 0.05, 20.0, physicsClientId=world.client
+        camera.fov, camera.width / camera.height, max(0.02, camera.distance / 200.0),
+        3.0 * camera.distance + 5.0, physicsClientId=world.client
     )
     _, _, rgba, _, _ = p.getCameraImage(
         camera.width, camera.height, view, projection, renderer=p.ER_TINY_RENDERER,

@@ -200,3 +200,22 @@ def test_every_branch_keeps_the_dock_in_reach(low_battery):
         if n.state is not None and n.state.robot.base is not None:
             home = math.dist(n.state.robot.base.position, dock) * battery.per_metre
             assert n.state.flag("battery") >= home - 1e-9, n.id
+
+
+@pytest.mark.slow
+def test_the_default_camera_frames_the_whole_hangar_and_the_uav(low_battery, tmp_path):
+    from PIL import Image
+
+    from workers.render import render_branch
+
+    _, out = low_battery
+    result = render_branch(read_policy(out), tmp_path / "f.png", branch=0, max_frames=4)
+    for name in result.files:
+        image = Image.open(name).convert("RGB")
+        pixels = list(image.getdata())
+        background = sum(1 for px in pixels if min(px) >= 250) / len(pixels)
+        uav = sum(1 for r, g, b in pixels if r > 180 and 60 < g < 150 and b < 60)
+        # The hangar's floor and walls fill the view (nothing clipped away by the far plane),
+        # and the orange UAV is in it.
+        assert background < 0.3, (name, background)
+        assert uav > 0, name
