@@ -76,7 +76,10 @@ def default_camera(policy: PolicyFile, width: int = 320, height: int = 240,
     cy = sum(q[1] for q in points) / len(points)
     cz = 0.1 if not robot.base_dims else sum(q[2] for q in points) / len(points)
     spread = max(math.dist((cx, cy), q[:2]) for q in points)
-    return Camera((cx, cy, cz), max(1.2, 2.2 * spread + 0.6), width=width, height=height)
+    # A base that travels is seen from higher up, over what stands around it (walls).
+    pitch = -35.0 if not robot.base_dims else -60.0
+    return Camera((cx, cy, cz), max(1.2, 2.2 * spread + 0.6), pitch=pitch, width=width,
+                  height=height)
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,9 @@ dock: on ``aircraft-6`` the goal probability is then 0.899 of the 0.9 that one r
 **The battery** is not in the abstract model: ``fly`` and ``inspect`` only need ``(not
 (battery-low))``, an open predicate that refinement reports when a trajectory would leave too
 little charge to get back to the dock (``refiners``). The solver then replans from that node,
-through ``dock`` and ``charge``.
+through ``dock`` and ``charge``. When even a full battery would not do (the UAV has just
+charged), the fact is ``(out-of-range ?p)`` for the place that cannot be left again: no flight
+goes there (or may drift there) any more, and a fault there cannot be found.
 """
 
 from __future__ import annotations
@@ -66,7 +68,7 @@ from domains.aircraft_inspection.scene import (
 )
 
 DOMAIN_NAME = "aircraft_inspection"
-OPEN_PREDICATES = ("battery-low",)
+OPEN_PREDICATES = ("battery-low", "out-of-range")
 DOMAIN_SIZES: Mapping[str, int] = {"fly": 1, "inspect": 1, "dock": 1, "charge": 1, "notify": 1}
 """Every generator has one candidate: paths between spots are planned once per world and kept
 (``refiners``), so each action has one concretization."""
@@ -102,8 +104,8 @@ PROBLEMS = (
     NamedProblem("aircraft-6-q0.15", {"q": 0.15}, "6 spots, sensor miss 0.15"),
     NamedProblem("aircraft-4-low-battery", {"n_locations": 4, "battery": 0.15},
                  "starts nearly empty: the first plan has no refinement until the UAV charges"),
-    NamedProblem("aircraft-6-short-range", {"range_m": 25.0},
-                 "one charge does not cover the tour: the battery sends the UAV to the dock"),
+    NamedProblem("aircraft-6-short-range", {"range_m": 42.0, "horizon": 18},
+                 "one charge does not cover the tour: the UAV flies back to charge on the way"),
 )
 
 
@@ -182,16 +184,17 @@ def domain_pddl(n: int, q: float, drift: float, inspect_drift: float, rounds: in
   (:constants {DOCK} {spots} - place {steps} - step {SUPERVISOR} - agent)
   (:predicates (at ?p - place) (spot ?p - place) (pad ?p - place) (downwind ?p ?d - place)
                (cleared ?p - place) (progress ?s - step) (located) (notified ?a - agent)
-               (battery-low))
+               (battery-low) (out-of-range ?p - place))
   (:action fly
     :parameters (?from ?to ?drift - place)
     :precondition (and (at ?from) (spot ?to) (downwind ?to ?drift) (not (= ?from ?to))
-                       (not (located)) (not (battery-low)))
+                       (not (located)) (not (battery-low)) (not (out-of-range ?to))
+                       (not (out-of-range ?drift)))
     :effect (and (not (at ?from)) {fly_effect}))
   (:action inspect
     :parameters (?l ?drift - place ?s - step)
     :precondition (and (at ?l) (spot ?l) (downwind ?l ?drift) (not (cleared ?l)) (progress ?s)
-                       (not (located)) (not (battery-low)))
+                       (not (located)) (not (battery-low)) (not (out-of-range ?drift)))
     :effect (and
 {chr(10).join(whens)}))
   (:action dock

@@ -22,7 +22,8 @@ two places' names (every worker plans the same path), and kept (:class:`Routes`)
 or an inspection is refused with the failure fact ``(battery-low)`` when, in any of its
 outcomes, what is left would not take the UAV from where it ends to the dock (that route's
 use): so the dock stays in reach on every branch, and the solver, told that the battery is low,
-replans through ``dock`` and ``charge``.
+replans through ``dock`` and ``charge``. From a full battery the fact is ``(out-of-range p)``
+for the place ``p`` that would strand the UAV: charging would not help.
 """
 
 from __future__ import annotations
@@ -118,15 +119,20 @@ def make_refiners(world: World, params: Mapping[str, Any]) -> dict[str, ActionRe
     def level_of(state: ConcreteState) -> float:
         return float(state.flag(BATTERY_FLAG, 0.0))
 
-    def ends(ctx: RefineContext, ends_at: Mapping[str, tuple[str, float]]) -> Failure | None:
-        """A battery-low failure unless every outcome's end (place, level) can reach the dock."""
+    def ends(ctx: RefineContext, start_level: float, ends_at: Mapping[str, tuple[str, float]]
+             ) -> Failure | None:
+        """A battery-low failure unless every outcome's end (place, level) can reach the dock;
+        out of range when the battery was full (charging would not help)."""
         for name, (place, left) in ends_at.items():
             need = reserve(place, ctx)
             if need is None:
                 return Failure((), f"no route from {place} to the dock")
             if left < need:
-                return Failure((BATTERY_LOW,), f"outcome {name} would leave {left:.3f} at "
-                               f"{place}, less than the {need:.3f} back to the dock")
+                full = start_level >= battery.capacity - 1e-9
+                fact = f"(out-of-range {place})" if full else BATTERY_LOW
+                return Failure((fact,), f"outcome {name} would leave {left:.3f} at {place}, "
+                               f"less than the {need:.3f} back to the dock"
+                               + (" (from a full battery)" if full else ""))
         return None
 
     def fly(state: ConcreteState, action: ActionRef, outcomes: Outcomes, ctx: RefineContext
@@ -140,7 +146,7 @@ def make_refiners(world: World, params: Mapping[str, Any]) -> dict[str, ActionRe
             return
         level = level_of(state) - used(main)
         drifted = level - used(blown)
-        failure = ends(ctx, {"arrived": (to, level), "drifted": (drift, drifted)})
+        failure = ends(ctx, level_of(state), {"arrived": (to, level), "drifted": (drift, drifted)})
         if failure is not None:
             yield failure
             return
@@ -162,7 +168,7 @@ def make_refiners(world: World, params: Mapping[str, Any]) -> dict[str, ActionRe
             return
         level = level_of(state) - used(scan)
         drifted = level - used(blown)
-        failure = ends(ctx, {"clear": (spot, level), "clear_drifted": (drift, drifted)})
+        failure = ends(ctx, level_of(state), {"clear": (spot, level), "clear_drifted": (drift, drifted)})
         if failure is not None:
             yield failure
             return

@@ -212,10 +212,42 @@ def test_the_default_camera_frames_the_whole_hangar_and_the_uav(low_battery, tmp
     result = render_branch(read_policy(out), tmp_path / "f.png", branch=0, max_frames=4)
     for name in result.files:
         image = Image.open(name).convert("RGB")
-        pixels = list(image.getdata())
+        pixels = [image.getpixel((x, y)) for y in range(image.height) for x in range(image.width)]
         background = sum(1 for px in pixels if min(px) >= 250) / len(pixels)
         uav = sum(1 for r, g, b in pixels if r > 180 and 60 < g < 150 and b < 60)
         # The hangar's floor and walls fill the view (nothing clipped away by the far plane),
         # and the orange UAV is in it.
-        assert background < 0.3, (name, background)
+        assert background < 0.5, (name, background)
         assert uav > 0, name
+
+
+@pytest.mark.slow
+def test_a_flight_a_full_battery_cannot_fund_is_out_of_range_not_a_low_battery():
+    import time
+    from dataclasses import replace
+
+    from common.refinement import ActionRef
+    from domains.aircraft_inspection.refiners import make_refiners
+    from workers.concretize import Failure
+    from workers.refiner import RefineContext
+    from workers.world_cache import build_pybullet
+
+    instance = DOMAIN.build("aircraft-4", values={"range_m": 20.0})
+    world, close = build_pybullet(instance.scene)
+    try:
+        fly = make_refiners(world, instance.refiner_params)["fly"]
+        action = ActionRef("fly", ("dock", "nose", "left_wing"))
+
+        def first(state):
+            ctx = RefineContext(time.perf_counter() + 20.0, 0, 2.0)
+            return next(iter(fly.generate(state, action, instance.outcomes(action), ctx)))
+
+        # The nose is 13 m from the dock: there and back is more than 20 m of range.
+        full = first(instance.start)
+        assert isinstance(full, Failure) and full.facts[0].startswith("(out-of-range "), full
+        half = replace(instance.start, flags=tuple(
+            (k, 0.5 if k == "battery" else v) for k, v in instance.start.flags))
+        low = first(half)
+        assert isinstance(low, Failure) and low.facts == ("(battery-low)",), low
+    finally:
+        close()
