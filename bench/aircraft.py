@@ -76,19 +76,40 @@ def section_order(args) -> tuple[list[Run], str]:
     t80 = {o: median([r.time_to(COVERAGE_FRACTION) for r in runs if r.order == o])
            for o in ("pc", "random")}
     lines = [f"{args.workers} workers; t80: time until coverage first reaches "
-             f"{COVERAGE_FRACTION:.0%} of its final value.", "",
-             "| order | runs | solved | median t80 s | median time_s | t80 / time_s |",
-             "|---|---|---|---|---|---|"]
+             f"{COVERAGE_FRACTION:.0%} of its final value; first: the first covered path.", "",
+             "| order | runs | solved | median first s | median t80 s | median t80 - first s "
+             "| median time_s | t80 / time_s |", "|---|---|---|---|---|---|---|---|"]
+    after = {}
     for order in ("pc", "random"):
         rs = [r for r in runs if r.order == order]
         total = median([r.time_s for r in rs])
+        after[order] = median([r.time_to(COVERAGE_FRACTION) - r.first_coverage() for r in rs
+                               if r.first_coverage() is not None])
         lines.append(f"| {order} | {len(rs)} | {sum(r.status == 'solved' for r in rs)} | "
-                     f"{fmt(t80[order])} | {fmt(total)} | "
+                     f"{fmt(median([r.first_coverage() for r in rs]))} | {fmt(t80[order])} | "
+                     f"{fmt(after[order])} | {fmt(total)} | "
                      f"{fmt(t80[order] / total if t80[order] and total else None)} |")
     ratio = t80["pc"] / t80["random"] if t80["pc"] and t80["random"] else None
     met = "met" if ratio is not None and ratio <= ORDER_TARGET else "NOT met"
-    lines += ["", f"p/c t80 / random t80 = {fmt(ratio)} (target: at most {ORDER_TARGET}: {met})"]
+    lines += ["", f"p/c t80 / random t80 = {fmt(ratio)} (target: at most {ORDER_TARGET}: {met})",
+              f"counted from each run's first covered path: p/c / random = "
+              f"{fmt(after['pc'] / after['random'] if after['pc'] and after['random'] else None)}",
+              f"root solve alone (the abstract plan before any job, common to both orders): "
+              f"{fmt(root_solve_seconds())} s"]
     return runs, "\n".join(lines)
+
+
+def root_solve_seconds() -> float:
+    """How long the first abstract solve of the problem takes, in this process."""
+    import time
+
+    from coordinator.abstract_model import AbstractModel
+    from domains.registry import get_domain
+
+    model = AbstractModel(get_domain(DOMAIN).build(PROBLEM))
+    started = time.perf_counter()
+    model.solve_growing(model.init)
+    return time.perf_counter() - started
 
 
 def plot(runs: list[Run], path: Path) -> bool:
