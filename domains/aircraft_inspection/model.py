@@ -29,9 +29,8 @@ outcomes are a function of the ground action.
 **The horizon.** A drift can send the UAV back to where it was, so the unbounded policy tree
 is infinite; plans are made for a finite ``horizon`` (steps), and a branch that uses it up is a
 cut-off leaf. The default, ``2 n + 4``, leaves room for a round, a few drifts and a trip to the
-dock: on ``aircraft-6`` the goal probability is then 0.899 of the 0.9 that one round allows
-(``2 n + 2``: 0.775, the dock trips the battery forces cut off), with about 4,000
-root-to-leaf paths (``bench/aircraft.py``).
+dock (``docs/architecture.md`` and ``bench/aircraft.py`` give the goal probabilities and tree
+sizes it leads to).
 
 **The battery** is not in the abstract model: ``fly`` and ``inspect`` only need ``(not
 (battery-low))``, an open predicate that refinement reports when a trajectory would leave too
