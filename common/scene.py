@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from common.concrete_state import Pose, Quat, RobotConfig, Vec3
+from common.straight_motion import angle_delta
 
 Rgba = tuple[float, float, float, float]
 Limits = tuple[tuple[float, float], ...]
@@ -253,9 +254,7 @@ class Resource:
         total = 0.0
         for a, b in zip(path, path[1:]):
             total += self.per_metre * math.dist(a[:n_xyz], b[:n_xyz])
-            turn = math.fmod(b[yaw] - a[yaw], 2.0 * math.pi)
-            turn = min(abs(turn), 2.0 * math.pi - abs(turn))
-            total += self.per_radian * turn
+            total += self.per_radian * abs(angle_delta(a[yaw], b[yaw]))
         return total
 
     def to_plain(self) -> dict:

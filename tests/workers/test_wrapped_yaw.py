@@ -63,3 +63,15 @@ def test_the_planner_turns_through_pi_when_that_is_the_way():
     # came near pi: the planner used the SO(2) turn.
     crossing = [q for q in interpolate(r.path, (0.01, 0.01), (1,)) if 0.4 < q[0] < 0.6]
     assert crossing and all(abs(q[1]) >= 2.5 for q in crossing)
+
+
+def test_a_battery_pays_for_metres_and_for_the_shorter_turn():
+    from common.scene import Resource, uav_robot
+
+    battery = Resource("battery", 1.0, per_metre=0.1, per_radian=0.5)
+    # 5 m (a 3-4-5 triangle) and a turn of 2 pi - 6.2 rad through pi: 0.5 + 0.0416.
+    path = [(0.0, 0.0, 1.0, 3.1), (3.0, 4.0, 1.0, -3.1)]
+    assert battery.used(uav_robot(), path) == pytest.approx(0.5 + 0.5 * (2 * math.pi - 6.2))
+    assert battery.used(uav_robot(), path[:1]) == 0.0
+    with pytest.raises(ValueError, match="per_metre"):
+        Resource("battery", 1.0, per_metre=-0.1)
