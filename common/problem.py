@@ -344,6 +344,17 @@ class Domain:
         }
 
 
+def matching_problem(params: Mapping[str, Any], parameters: Sequence[Parameter],
+                     problems: Sequence[NamedProblem]) -> str | None:
+    """The first named problem whose parameters (over the defaults) are exactly ``params``, or
+    ``None``: what a domain calls an instance built from ``params``."""
+    defaults = {p.name: p.default for p in parameters}
+    for problem in problems:
+        if {**defaults, **problem.params} == dict(params):
+            return problem.name
+    return None
+
+
 def problem_key(domain: str, name: str, params: Mapping[str, Any], seed: int) -> str:
     """A stable key for (domain, problem, parameters, seed): equal inputs give equal keys in any
     process."""

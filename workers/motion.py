@@ -150,6 +150,7 @@ def motion_is_valid(
             if not is_valid(lerp(a, delta, i / n, wrapped)):
                 return False
         return True
+    # The arm's hot path: no wrapped coordinate, so no per-state wrapping.
     delta = [y - x for x, y in zip(a, b)]
     for i in order:
         t = i / n

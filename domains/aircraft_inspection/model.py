@@ -53,13 +53,12 @@ from common.problem import (
     NamedProblem,
     Parameter,
     ProblemInstance,
+    matching_problem,
     problem_key,
 )
 from common.refinement import ActionRef, Effect, GroundOutcome
 from domains.aircraft_inspection.scene import (
-    BATTERY_FLAG,
     DOCK,
-    FAULT_FLAG,
     NOTIFIED_FLAG,
     SUPERVISOR,
     hangar_scene,
@@ -134,13 +133,13 @@ def inspect_outcomes(n: int, step: int, q: float, drift: float
                      ) -> tuple[tuple[str, Decimal, tuple[str, ...], tuple[str, ...]], ...]:
     """``(name, probability, add, delete)`` of inspecting a spot at progress ``step``, with
     ``?l`` and ``?drift`` left as those words (:func:`outcomes` and the PPDDL fill them in)."""
-    rounds_step = step % n
-    pf = found_probability(n, rounds_step, q)
+    k = step % n  # spots cleared in this round
+    pf = found_probability(n, k, q)
     found_stay, found_drift = _split(pf, _decimal(drift))
     clear_stay, clear_drift = _split(1 - pf, _decimal(drift))
     moved = (("(at ?drift)",), ("(at ?l)",))
     found = (("(located)",), ())
-    if rounds_step < n - 1:
+    if k < n - 1:
         clear = (("(cleared ?l)", f"(progress {_step(step + 1)})"),
                  (f"(progress {_step(step)})",))
     else:  # the round is over: nothing cleared, the next round (if any) starts
@@ -236,7 +235,8 @@ def outcomes(action: ActionRef, params: Mapping[str, Any]) -> tuple[GroundOutcom
     if action.schema == "fly":
         origin, to, drift = action.args
         arrive, drifted = _split(Decimal(1), _decimal(params["drift"]))
-        out = [GroundOutcome("arrived", float(arrive), Effect((f"(at {to})",), (f"(at {origin})",)))]
+        out = [GroundOutcome("arrived", float(arrive),
+                             Effect((f"(at {to})",), (f"(at {origin})",)))]
         if drifted > 0:
             out.append(GroundOutcome("drifted", float(drifted),
                                      Effect((f"(at {drift})",), (f"(at {origin})",))))
@@ -247,23 +247,16 @@ def outcomes(action: ActionRef, params: Mapping[str, Any]) -> tuple[GroundOutcom
         if not 0 <= index < rounds * n:
             raise ValueError(f"{action.name}: no progress step {step!r}")
         last = f"(progress {_step(rounds * n)})"
-        out = []
-        for name, p, add, delete in inspect_outcomes(n, index, float(params["q"]),
-                                                     float(params["inspect_drift"])):
-            if p > 0:
-                fill = {"?l": spot, "?drift": drift}
 
-                def ground(atoms: tuple[str, ...]) -> tuple[str, ...]:
-                    out_atoms = []
-                    for atom in atoms:
-                        for var, value in fill.items():
-                            atom = atom.replace(var, value)
-                        out_atoms.append(atom)
-                    return tuple(out_atoms)
+        def ground(atoms: tuple[str, ...]) -> tuple[str, ...]:
+            return tuple(a.replace("?drift", drift).replace("?l", spot) for a in atoms)
 
-                out.append(GroundOutcome(name, float(p), Effect(
-                    tuple(a for a in ground(add) if a != last), ground(delete))))
-        return tuple(out)
+        return tuple(
+            GroundOutcome(name, float(p), Effect(
+                tuple(a for a in ground(add) if a != last), ground(delete)))
+            for name, p, add, delete in inspect_outcomes(n, index, float(params["q"]),
+                                                         float(params["inspect_drift"]))
+            if p > 0)
     if action.schema == "dock":
         origin, pad = action.args
         return (GroundOutcome("ok", 1.0, Effect((f"(at {pad})",), (f"(at {origin})",))),)
@@ -282,11 +275,8 @@ def goal() -> Goal:
 
 
 def instance_name(params: Mapping[str, Any]) -> str:
-    defaults = {p.name: p.default for p in PARAMETERS}
-    for problem in PROBLEMS:
-        if {**defaults, **problem.params} == dict(params):
-            return problem.name
-    return "custom"
+    """The first named problem whose parameters are ``params``, else ``custom``."""
+    return matching_problem(params, PARAMETERS, PROBLEMS) or "custom"
 
 
 def build_instance(params: Mapping[str, Any], seed: int) -> ProblemInstance:
@@ -318,5 +308,5 @@ def build_instance(params: Mapping[str, Any], seed: int) -> ProblemInstance:
     )
 
 
-__all__ = ["BATTERY_FLAG", "DOMAIN_NAME", "FAULT_FLAG", "PARAMETERS", "PROBLEMS",
+__all__ = ["DOMAIN_NAME", "PARAMETERS", "PROBLEMS",
            "build_instance", "domain_pddl", "outcomes"]

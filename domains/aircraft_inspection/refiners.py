@@ -28,6 +28,7 @@ for the place ``p`` that would strand the UAV: charging would not help.
 
 from __future__ import annotations
 
+import math
 import random
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import replace
@@ -105,9 +106,8 @@ def make_refiners(world: World, params: Mapping[str, Any]) -> dict[str, ActionRe
         return battery.used(spec, path)
 
     def at(state: ConcreteState, place: str, level: float, **flags: Any) -> ConcreteState:
-        merged = dict(state.flags) | {BATTERY_FLAG: level} | flags
-        return replace(state, robot=spec.config_from_vector(places[place]),
-                       flags=tuple(sorted(merged.items())))
+        return replace(_with_flags(state, {BATTERY_FLAG: level, **flags}),
+                       robot=spec.config_from_vector(places[place]))
 
     def reserve(place: str, ctx: RefineContext) -> float | None:
         """What getting from ``place`` to the dock uses (``None``: no route found)."""
@@ -135,6 +135,17 @@ def make_refiners(world: World, params: Mapping[str, Any]) -> dict[str, ActionRe
                                + (" (from a full battery)" if full else ""))
         return None
 
+    def afford(state: ConcreteState, ctx: RefineContext, motion: Sequence[Config], stay: str,
+               blown: Sequence[Config], drift: str, names: tuple[str, str]
+               ) -> tuple[float, float] | Failure:
+        """The levels after ``motion`` ending at ``stay`` and after the drift ``blown`` on to
+        ``drift`` (outcomes ``names``), or the failure if either end cannot reach the dock."""
+        start = level_of(state)
+        level = start - used(motion)
+        drifted = level - used(blown)
+        failure = ends(ctx, start, {names[0]: (stay, level), names[1]: (drift, drifted)})
+        return (level, drifted) if failure is None else failure
+
     def fly(state: ConcreteState, action: ActionRef, outcomes: Outcomes, ctx: RefineContext
             ) -> Iterator[Candidate]:
         origin, to, drift = action.args
@@ -144,14 +155,13 @@ def make_refiners(world: World, params: Mapping[str, Any]) -> dict[str, ActionRe
             yield Failure((), f"no path {origin} -> {to}" if main is None
                           else f"no path {to} -> {drift}")
             return
-        level = level_of(state) - used(main)
-        drifted = level - used(blown)
-        failure = ends(ctx, level_of(state), {"arrived": (to, level), "drifted": (drift, drifted)})
-        if failure is not None:
-            yield failure
+        levels = afford(state, ctx, main, to, blown, drift, ("arrived", "drifted"))
+        if isinstance(levels, Failure):
+            yield levels
             return
+        level, drifted = levels
         yield concretization(
-            action, (("length_m", sum(_lengths(main))),), (Segment(main),),
+            action, (("length_m", _length(main)),), (Segment(main),),
             {"arrived": at(state, to, level), "drifted": at(state, drift, drifted)}, outcomes,
             {"drifted": (Segment(blown),)})
 
@@ -166,12 +176,11 @@ def make_refiners(world: World, params: Mapping[str, Any]) -> dict[str, ActionRe
         if not routes.motion_is_clear(scan):
             yield Failure((), f"no room to scan at {spot}")
             return
-        level = level_of(state) - used(scan)
-        drifted = level - used(blown)
-        failure = ends(ctx, level_of(state), {"clear": (spot, level), "clear_drifted": (drift, drifted)})
-        if failure is not None:
-            yield failure
+        levels = afford(state, ctx, scan, spot, blown, drift, ("clear", "clear_drifted"))
+        if isinstance(levels, Failure):
+            yield levels
             return
+        level, drifted = levels
         successors = {
             "found": at(state, spot, level, **{FAULT_FLAG: spot}),
             "found_drifted": at(state, drift, drifted, **{FAULT_FLAG: spot}),
@@ -194,17 +203,15 @@ def make_refiners(world: World, params: Mapping[str, Any]) -> dict[str, ActionRe
         if level < 0:
             yield Failure((BATTERY_LOW,), f"the battery runs out {-level:.3f} short of the dock")
             return
-        yield concretization(action, (("length_m", sum(_lengths(home))),), (Segment(home),),
+        yield concretization(action, (("length_m", _length(home)),), (Segment(home),),
                              {"ok": at(state, pad, level)}, outcomes)
 
     def still(update) -> ActionRefiner:
         def generate(state: ConcreteState, action: ActionRef, outcomes: Outcomes,
                      ctx: RefineContext) -> Iterator[Candidate]:
             q = spec.vector_from_config(state.robot)
-            flags = dict(state.flags) | update(state)
             yield concretization(action, (), (Segment((q,)),),
-                                 {"ok": replace(state, flags=tuple(sorted(flags.items())))},
-                                 outcomes)
+                                 {"ok": _with_flags(state, update(state))}, outcomes)
         return generate
 
     return {
@@ -216,6 +223,11 @@ def make_refiners(world: World, params: Mapping[str, Any]) -> dict[str, ActionRe
     }
 
 
-def _lengths(path: Sequence[Config]) -> Iterator[float]:
-    for a, b in zip(path, path[1:]):
-        yield sum((y - x) ** 2 for x, y in zip(a[:3], b[:3])) ** 0.5
+def _with_flags(state: ConcreteState, flags: Mapping[str, Any]) -> ConcreteState:
+    """``state`` with ``flags`` set (the state sorts them)."""
+    return replace(state, flags=tuple((dict(state.flags) | dict(flags)).items()))
+
+
+def _length(path: Sequence[Config]) -> float:
+    """Metres the UAV's position travels along ``path``."""
+    return sum(math.dist(a[:3], b[:3]) for a, b in zip(path, path[1:]))

@@ -124,6 +124,7 @@ from common.problem import (
     NamedProblem,
     Parameter,
     ProblemInstance,
+    matching_problem,
     problem_key,
 )
 from domains.cluttered_table import layout as _layout
@@ -210,10 +211,9 @@ def _check(params: Mapping[str, Any]) -> tuple[str, int, float, float, int]:
 
 
 def _instance_name(params: Mapping[str, Any]) -> str:
-    for problem in PROBLEMS:
-        full = {pp.name: pp.default for pp in PARAMETERS} | dict(problem.params)
-        if full == dict(params):
-            return problem.name
+    named = matching_problem(params, PARAMETERS, PROBLEMS)
+    if named is not None:
+        return named
     if params["task"] == "clear":
         return f"clear-delicate-{params['n_clear']}-custom"
     return f"cluttered-{params['n_cans']}-custom"

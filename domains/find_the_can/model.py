@@ -40,6 +40,7 @@ from common.problem import (
     NamedProblem,
     Parameter,
     ProblemInstance,
+    matching_problem,
     problem_key,
 )
 from common.refinement import ActionRef, Effect, GroundOutcome
@@ -198,11 +199,7 @@ def goal() -> Goal:
 
 def instance_name(params: Mapping[str, Any]) -> str:
     """The first named problem whose parameters are ``params``, else ``custom``."""
-    defaults = {p.name: p.default for p in PARAMETERS}
-    for problem in PROBLEMS:
-        if {**defaults, **problem.params} == dict(params):
-            return problem.name
-    return "custom"
+    return matching_problem(params, PARAMETERS, PROBLEMS) or "custom"
 
 
 def build_instance(params: Mapping[str, Any], seed: int) -> ProblemInstance:
