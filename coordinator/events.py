@@ -11,8 +11,9 @@ from common.refinement import RefinementJob, RefinementResult
 
 @dataclass(frozen=True)
 class JobDone:
-    """A worker answered a job. ``stale``: the job was no longer tracked (declared lost and
-    answered late, or answered twice); the loop merges results idempotently by job and attempt."""
+    """A worker answered a job. ``stale``: the pool did not have this job leased to this worker
+    (declared lost and answered late, answered twice, or sent by a worker it does not know); the
+    loop merges only fresh answers, once per job and attempt."""
 
     worker_id: str
     result: RefinementResult

@@ -465,9 +465,10 @@ class SolveState:
     def _merge(self, event: JobDone) -> None:
         result = event.result
         lease = self.leases.get(result.job_id)
-        if lease is None or lease.job.attempt != result.attempt:
-            # Not an answer to a job in flight (late, duplicated, or of another attempt): the
-            # lease, if any, stays until its own answer or its loss.
+        if event.stale or lease is None or lease.job.attempt != result.attempt:
+            # Not an answer to a job in flight (late, duplicated, of another attempt, or from a
+            # worker that does not hold the job, as the pool says): the lease, if any, stays
+            # until its own answer or its loss.
             self.stats.stale_results += 1
             return
         del self.leases[result.job_id]

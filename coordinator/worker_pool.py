@@ -243,9 +243,10 @@ class WorkerPool:
 
     def idle_workers(self) -> list[str]:
         """Ids of the workers that can take a job now (as of the last :meth:`events` or
-        :meth:`submit`)."""
+        :meth:`submit`): idle, and not known to speak another job protocol."""
         now = time.monotonic()
-        return [w.info.worker_id for w in self._workers.values() if w.is_idle(now)]
+        return [w.info.worker_id for w in self._workers.values()
+                if w.is_idle(now) and speaks_our_protocol(w.info)]
 
     def worker_count(self) -> int:
         """How many workers the pool knows (what :meth:`workers` would list, without copies)."""

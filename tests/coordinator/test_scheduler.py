@@ -213,3 +213,30 @@ def test_a_problem_cancelled_in_line_never_starts_and_says_so():
     assert waiting.started_at is None and waiting.state.stats.jobs_submitted == 0
     assert heard.index((waiting.id, "cancelled")) < heard.index((waiting.id, "finished"))
     assert (first.id, "solved") in heard
+
+
+def test_an_answer_the_pool_calls_stale_is_not_merged_even_for_the_job_in_flight():
+    # The pool marks stale what comes from a worker it does not know or that holds no such job
+    # (a replay, a worker gone): the loop must not take it as the answer of the job in flight.
+    from coordinator.events import JobDone
+    from tests.coordinator.toy import fake_refine
+
+    dispatcher = FakeDispatcher(workers_count=1, hold=lambda job: bool(job.steps))
+    scheduler = Scheduler(dispatcher)
+    problem = scheduler.submit(TOSS, SolveOptions(time_limit=20.0))
+    deadline = time.monotonic() + 20.0
+    while not dispatcher.submitted and time.monotonic() < deadline:
+        scheduler.advance()
+        scheduler.wait()
+    (job,) = dispatcher.submitted
+    forged = fake_refine(job, lambda a, n: None, {})
+    dispatcher.inject.append(JobDone("ghost", forged, stale=True))
+    scheduler.wait()
+    scheduler.advance()
+    solve = problem.state
+    assert solve.stats.stale_results == 1 and solve.stats.refined_actions == 0
+    assert job.job_id in solve.leases
+    dispatcher.hold = False
+    run_all(scheduler)
+    assert solve.status == "solved" and solve.stats.jobs_done >= 1
+    assert solve.stats.stale_results == 1

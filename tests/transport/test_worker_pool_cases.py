@@ -1,0 +1,229 @@
+"""The worker pool's bookkeeping under answers it must not trust, and its choice of worker.
+
+Real zenoh throughout: the module's ``cluster`` (two real worker processes, see ``conftest``)
+does the real work, and an :class:`Impostor` (its own zenoh session, connected like a worker)
+plays the worker that misbehaves: it answers for someone else, for an old attempt, from a
+worker id the pool never saw or that left, or speaks another job protocol.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from collections.abc import Callable
+from dataclasses import replace
+
+import msgpack
+import pytest
+import zenoh
+
+from common.refinement import PROTOCOL_VERSION, RefinementFailure, RefinementResult
+from common.transport import Keys, WorkerHello, session_config
+from coordinator.worker_pool import JobDone, JobLost, WorkerJoined, WorkerLeft
+from tests.transport.conftest import example_job
+from tests.transport.test_worker_pool import _slow_job
+
+SLOW_S = 2.0
+"""Budget of the slow jobs: they hold their worker's lease this long, far longer than an
+impostor's answer takes to arrive."""
+
+
+def _until(cluster, condition: Callable[[], bool], what: str, timeout: float = 10.0) -> None:
+    """Pump the pool's events until ``condition()`` holds; fail after ``timeout`` seconds."""
+    end = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() >= end:
+            pytest.fail(f"{what}: not within {timeout} s; workers: {cluster.pool.workers()}")
+        cluster.events.pump(0.05)
+
+
+def _info(cluster, worker_id: str):
+    return next(i for i in cluster.pool.workers() if i.worker_id == worker_id)
+
+
+class Impostor:
+    """A zenoh session that speaks on a worker's keys: its own client session, connected to the
+    coordinator's endpoint as a worker process would be."""
+
+    def __init__(self, endpoint: str) -> None:
+        self.session = zenoh.open(session_config(connect=[endpoint], mode="client"))
+        self.keys = Keys()
+        self.jobs: list[dict] = []
+        self._declared: list = []
+
+    def join(self, worker_id: str, *, protocol: int = PROTOCOL_VERSION) -> None:
+        """Declare what a worker declares (job subscriber, info queryable, then its token);
+        jobs that come are recorded in :attr:`jobs`, never answered."""
+        hello = WorkerHello(worker_id, "impostor-host", os.getpid(), ("pick_place",), protocol,
+                            time.time()).to_msgpack()
+        info_key = self.keys.info(worker_id)
+
+        def on_query(query: zenoh.Query) -> None:
+            query.reply(info_key, hello)
+
+        def on_job(sample: zenoh.Sample) -> None:
+            self.jobs.append(msgpack.unpackb(sample.payload.to_bytes(), raw=False))
+
+        self._declared += [self.session.declare_subscriber(self.keys.job(worker_id), on_job),
+                           self.session.declare_queryable(info_key, on_query)]
+        self.token = self.session.liveliness().declare_token(self.keys.worker(worker_id))
+
+    def leave(self) -> None:
+        """Withdraw the liveliness token (the session stays open and can still publish)."""
+        self.token.undeclare()
+
+    def answer(self, coordinator_id: str, worker_id: str, result: RefinementResult) -> None:
+        """Put ``result`` on ``worker_id``'s result key for ``coordinator_id``, once the
+        coordinator's subscriber is known here (so that the put is not dropped)."""
+        publisher = self.session.declare_publisher(self.keys.result(coordinator_id, worker_id))
+        end = time.monotonic() + 5.0
+        while not publisher.matching_status.matching:
+            assert time.monotonic() < end, "the coordinator's result subscriber is not seen"
+            time.sleep(0.01)
+        publisher.put(result.to_msgpack())
+        publisher.undeclare()
+
+    def close(self) -> None:
+        self.session.close()
+
+
+@pytest.fixture
+def impostor(cluster):
+    impostor = Impostor(cluster.endpoint)
+    yield impostor
+    impostor.close()
+
+
+def _failed(job_id: str, attempt: int, reason: str) -> RefinementResult:
+    return RefinementResult(job_id, attempt, "failed", (), RefinementFailure(None, (), reason))
+
+
+def test_a_result_of_an_earlier_attempt_is_stale_and_the_lease_of_the_current_one_stays(
+        cluster, impostor, caplog):
+    """A late duplicate of attempt 1 arrives while attempt 2 of the same job runs: it is
+    delivered stale (the coordinator drops it), attempt 2 stays leased, and attempt 2's own
+    answer is the job's fresh answer. Matching results by job id alone would take the old
+    answer for the new attempt's."""
+    pool, events = cluster.pool, cluster.events
+    worker_id = cluster.worker_ids[0]
+    first = example_job("retried", attempt=1)
+    assert pool.submit(first, worker_id=worker_id) == worker_id
+    old = events.wait_for(lambda e: isinstance(e, JobDone) and e.result.job_id == "retried")
+    assert (old.result.attempt, old.stale) == (1, False)
+
+    second = replace(_slow_job("retried", SLOW_S), attempt=2)
+    assert pool.submit(second, worker_id=worker_id) == worker_id
+    with caplog.at_level(logging.INFO, logger="coordinator.worker_pool"):
+        impostor.answer(pool.coordinator_id, worker_id, old.result)
+        late = events.wait_for(lambda e: isinstance(e, JobDone) and e.result.job_id == "retried")
+    assert (late.worker_id, late.result.attempt, late.stale) == (worker_id, 1, True)
+    assert f"stale result for job retried (attempt 1) from {worker_id}" in caplog.text
+    held = _info(cluster, worker_id)
+    assert (held.state, held.job_id, held.job_attempt) == ("busy", "retried", 2)
+    assert worker_id not in pool.idle_workers()
+
+    own = events.wait_for(lambda e: isinstance(e, JobDone) and e.result.job_id == "retried",
+                          SLOW_S + 10.0)
+    assert (own.worker_id, own.result.attempt, own.stale) == (worker_id, 2, False)
+    assert own.result.status == "timeout"
+    assert worker_id in pool.idle_workers()
+
+
+def test_a_job_goes_to_the_idle_worker_that_last_ran_its_problem(cluster):
+    """Of two idle workers holding the job's scene, the one that last ran the job's problem
+    gets it, although the other has been idle longer (the fallback choice): its refiner's
+    caches are warm for that problem."""
+    pool, events = cluster.pool, cluster.events
+    warm, cold = cluster.worker_ids
+    scene = replace(example_job("x").scene, metadata=(("name", "preference"),))
+
+    def job(job_id: str, problem: str):
+        return example_job(job_id, scene=scene, problem_key=problem)
+
+    assert pool.submit(job("pref-cold", "problem-Q"), worker_id=cold) == cold
+    assert not events.done("pref-cold")["pref-cold"].stale
+    for round_ in range(2):
+        if round_ == 0:
+            assert pool.submit(job("pref-warm", "problem-P"), worker_id=warm) == warm
+            assert not events.done("pref-warm")["pref-warm"].stale
+        # The cold worker is the fallback: idle the longest, holding the same scene.
+        infos = {w: _info(cluster, w) for w in (warm, cold)}
+        assert all(scene.digest() in i.scenes for i in infos.values())
+        assert infos[cold].last_result_at < infos[warm].last_result_at
+        assert sorted(pool.idle_workers()) == sorted([warm, cold])
+        assert pool.submit(job(f"pref-{round_}", "problem-P")) == warm
+        done = events.done(f"pref-{round_}")[f"pref-{round_}"]
+        assert (done.worker_id, done.stale) == (warm, False)
+
+
+def test_a_worker_speaking_another_protocol_is_never_given_a_job(cluster, impostor, caplog):
+    """A worker whose hello says job protocol ``PROTOCOL_VERSION + 1`` cannot read our jobs:
+    the pool says so when the hello comes, never sends it a job, even asked for it by id, and
+    ``submit`` returns ``None`` when only that worker is free."""
+    pool, events = cluster.pool, cluster.events
+    other = PROTOCOL_VERSION + 1
+    with caplog.at_level(logging.WARNING, logger="coordinator.worker_pool"):
+        impostor.join("future-worker", protocol=other)
+        events.wait_for(lambda e: e == WorkerJoined("future-worker"), 10.0)
+        _until(cluster, lambda: _info(cluster, "future-worker").protocol == other,
+               "the hello of future-worker")
+    assert (f"worker future-worker speaks job protocol {other}, this coordinator "
+            f"{PROTOCOL_VERSION}: no jobs for it") in caplog.text
+    try:
+        # Not offered as idle either: the scheduler would build jobs for it on every turn.
+        assert "future-worker" not in pool.idle_workers()
+        assert pool.submit(example_job("for-the-future"), worker_id="future-worker") is None
+        first, second = cluster.worker_ids
+        assert pool.submit(example_job("proto-1"), worker_id=first) == first
+        assert pool.submit(example_job("proto-2"), worker_id=second) == second
+        assert pool.submit(example_job("proto-3")) is None  # only future-worker is free
+        assert set(events.done("proto-1", "proto-2")) == {"proto-1", "proto-2"}
+        fallback = pool.submit(example_job("proto-4"))
+        assert fallback in cluster.worker_ids
+        events.done("proto-4")
+        assert impostor.jobs == []
+        assert _info(cluster, "future-worker").state == "idle"  # idle, yet never chosen
+    finally:
+        impostor.leave()
+        events.wait_for(lambda e: e == WorkerLeft("future-worker"), 10.0)
+
+
+def test_results_from_a_worker_never_seen_or_gone_are_stale_and_the_real_answer_counts(
+        cluster, impostor):
+    """A job in flight on a real worker is answered first by a worker id the pool never saw,
+    then by a worker that held the same job and left: both answers are stale (not the job's
+    answer), the real worker keeps its lease and nothing is counted for it, and its own answer
+    is the fresh one."""
+    pool, events = cluster.pool, cluster.events
+    real = cluster.worker_ids[1]
+    job = _slow_job("haunted", SLOW_S)
+
+    impostor.join("departed-worker")
+    events.wait_for(lambda e: e == WorkerJoined("departed-worker"), 10.0)
+    assert pool.submit(job, worker_id="departed-worker") == "departed-worker"
+    end = time.monotonic() + 5.0
+    while not impostor.jobs:
+        assert time.monotonic() < end, "the departing worker never got its job"
+        time.sleep(0.01)
+    impostor.leave()
+    events.wait_for(lambda e: e == JobLost("departed-worker", job, "its worker left"), 10.0)
+    events.wait_for(lambda e: e == WorkerLeft("departed-worker"), 1.0)
+
+    assert pool.submit(job, worker_id=real) == real  # the same job and attempt, again
+    counted = _info(cluster, real).jobs_done
+    for stranger in ("ghost-worker", "departed-worker"):
+        impostor.answer(pool.coordinator_id, stranger, _failed("haunted", 0, stranger))
+        heard = events.wait_for(lambda e: isinstance(e, JobDone)
+                                and e.result.job_id == "haunted")
+        assert (heard.worker_id, heard.stale) == (stranger, True)
+        held = _info(cluster, real)
+        assert (held.state, held.job_id, held.job_attempt) == ("busy", "haunted", 0)
+        assert held.jobs_done == counted
+        assert stranger not in [i.worker_id for i in pool.workers()]
+
+    own = events.wait_for(lambda e: isinstance(e, JobDone) and e.result.job_id == "haunted",
+                          SLOW_S + 10.0)
+    assert (own.worker_id, own.stale, own.result.status) == (real, False, "timeout")
+    assert _info(cluster, real).jobs_done == counted + 1
+    assert real in pool.idle_workers()
