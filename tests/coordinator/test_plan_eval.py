@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 
 from common.path_cost import PRODUCT, SUM, cost_model
 from coordinator.abstract_model import AbstractModel
-from coordinator.solve_types import SolveOptions
 from coordinator.plan_eval import MAX_FRONTIER, PlanEvaluator, prune
+from coordinator.solve_types import SolveOptions
 from tests.coordinator.toy import FakeDispatcher, run
 from tests.coordinator.trees import (
     Tree,

@@ -100,13 +100,17 @@ def atoms_of(state: ConcreteState) -> list[str]:
 
 
 def instance(name: str, objects: str, init: list[str], goal: str,
-             fluents: list[str]) -> ProblemInstance:
-    """A toy instance; ``fluents`` are the init atoms that can change (the concrete state)."""
+             fluents: list[str], *, domain: str = DOMAIN,
+             named_outcomes: Callable[[ActionRef], tuple[GroundOutcome, ...]] = outcomes,
+             sizes: dict[str, int] = DOMAIN_SIZES) -> ProblemInstance:
+    """A toy instance; ``fluents`` are the init atoms that can change (the concrete state).
+    Another ``domain`` (named ``toy``) comes with its refiners' ``named_outcomes`` and generator
+    domain ``sizes``."""
     text = problem(name, objects, " ".join(init), goal)
     return ProblemInstance(
-        domain="toy", name=name, key=problem_key("toy", name, {}, 0), domain_pddl=DOMAIN,
+        domain="toy", name=name, key=problem_key("toy", name, {}, 0), domain_pddl=domain,
         problem_pddl=text, scene=SCENE, start=state_of(fluents), refiners="toy",
-        refiner_params={}, outcomes=outcomes, domain_sizes=DOMAIN_SIZES,
+        refiner_params={}, outcomes=named_outcomes, domain_sizes=sizes,
         goal=Goal(atoms=()), open_predicates=("blocked",))
 
 
