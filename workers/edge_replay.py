@@ -89,6 +89,9 @@ class EdgeReplay:
     def run(self, state: ConcreteState, edge: PolicyEdge, children: dict[int, PolicyNode]
             ) -> list[str]:
         world = self.world
+        unknown = self._body_errors(state)
+        if unknown:
+            return [f"the node's state: {e}" for e in unknown]
         world.load_state(state)
         free = dict(state.objects)
         movable = set(world.scene.movable_names)
@@ -214,8 +217,27 @@ class EdgeReplay:
                     return f"{where}, {at}: collision: {hits[0].describe()}"
         return None
 
-    def _child(self, child: ConcreteState, q_end, held, free, hidden) -> list[str]:
+    def _body_errors(self, state: ConcreteState) -> list[str]:
+        """Why ``state`` names bodies it cannot: a held or free-standing object that is not a
+        movable body of the scene (a fixed one, or none at all)."""
+        scene = self.world.scene
+        movable, names = set(scene.movable_names), {b.name for b in scene.bodies}
+
+        def why(name: str) -> str:
+            return ("not a movable body of the scene" if name in names
+                    else "not a body of the scene")
+
         errors = []
+        if state.held is not None and state.held.name not in movable:
+            errors.append(f"it holds {state.held.name}, which is {why(state.held.name)}")
+        errors += [f"it gives a free pose to {name}, which is {why(name)}"
+                   for name, _ in state.objects if name not in movable]
+        return errors
+
+    def _child(self, child: ConcreteState, q_end, held, free, hidden) -> list[str]:
+        errors = self._body_errors(child)
+        if errors:
+            return errors
         gap = _gap(self.spec.vector_from_config(child.robot), q_end)
         if gap > CONFIG_TOL:
             errors.append(f"its configuration is {gap:.4g} away from the trajectory's end")

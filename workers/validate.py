@@ -140,7 +140,10 @@ def validate_policy(policy: PolicyFile, *, max_time: float = math.inf, jobs: int
         probabilities = [o.probability for o in edge.outcomes]
         total = math.fsum(probabilities)
         ok = True
-        if any(not 0.0 < q <= 1.0 for q in probabilities) or abs(total - 1.0) > PROBABILITY_TOL:
+        if any(not 0.0 < q <= 1.0 for q in probabilities):
+            report(node_id, f"outcome probabilities {probabilities} are not all in (0, 1]", edge)
+            ok = False
+        elif abs(total - 1.0) > PROBABILITY_TOL:
             report(node_id, f"outcome probabilities {probabilities} sum to {total:.6g}, not 1",
                    edge)
             ok = False

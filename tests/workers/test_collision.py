@@ -7,6 +7,7 @@ import math
 import random
 
 import pybullet as p
+import pytest
 
 from common.concrete_state import HeldObject, Pose
 from workers.collision import PENETRATION_MARGIN, CollisionChecker
@@ -245,3 +246,121 @@ def test_set_state_puts_every_movable_body_where_the_state_says(table_world):
         assert not CollisionChecker(table_world)(table_world.scene.robot.home)
     finally:
         set_state(table_world, ConcreteState.make(home))
+
+
+# -- the 1 mm margin, in literal distances ---------------------------------------------------------
+#
+# Two boxes face to face at a hand-chosen signed ``separation`` between their faces: positive is a
+# gap, negative a penetration. The module's rule (its docstring): a contact is a collision when
+# its signed distance is below -1 mm, so penetrations shallower than 1 mm are touching. Every
+# gap is then free, and so are penetrations of 0.5 and 0.8 mm; 1.2, 2 and 5 mm penetrations are
+# collisions. The numbers are literals, not PENETRATION_MARGIN, so a margin changed to 0 or to
+# 10 cm fails here. Box-box distances are exact in Bullet (to ~1e-9 m), hence the tight pair
+# 0.8 / 1.2 mm around the margin.
+
+FREE_SEPARATIONS = [0.05, 0.002, 0.0005, 0.0, -0.0005, -0.0008]
+COLLIDING_SEPARATIONS = [-0.0012, -0.002, -0.005]
+
+
+def _literal_world(scene):
+    from workers.world import build_world, connect
+
+    client = connect()
+    try:
+        yield build_world(scene, client)
+    finally:
+        p.disconnect(client)
+
+
+@pytest.fixture(scope="module")
+def cube_and_wall():
+    """A flying 20 cm cube robot (half extent 0.1) and a wall whose near face is at x = 0.9 (a
+    box of half extent 0.1 centred at x = 1.0): at configuration x the cube's front face is at
+    x + 0.1, so the separation s is at x = 0.8 - s."""
+    from common.scene import Body, Box, RobotSpec, Scene
+
+    wall = Body("wall", Box((0.1, 0.5, 0.5)), Pose((1.0, 0.0, 1.0)))
+    cube = RobotSpec(name="cube", kind="flying", base_pose=Pose((0.0, 0.0, 1.0)),
+                     shape=Box((0.1, 0.1, 0.1)), self_collision=False,
+                     base_limits=((-5.0, 5.0), (-5.0, 5.0), (0.1, 3.0), (-math.pi, math.pi)))
+    yield from _literal_world(Scene((wall,), cube))
+
+
+@pytest.fixture(scope="module")
+def platform_and_block():
+    """A mobile Panda whose box platform (half extents 0.3 x 0.25 x 0.15) rides under the arm's
+    base at z = 0.3, and a 10 cm high block whose near face is at x = 0.9 (half extent 0.1
+    centred at x = 1.0). At base x the platform's front face is at x + 0.3, so the separation s is
+    at x = 0.6 - s. The arm at home is 20 cm above the block."""
+    from common.scene import Body, Box, Scene, panda_robot
+
+    block = Body("block", Box((0.1, 0.1, 0.05)), Pose((1.0, 0.0, 0.05)))
+    yield from _literal_world(Scene((block,), panda_robot(Pose((0.0, 0.0, 0.3)), mobile=True)))
+
+
+@pytest.fixture(scope="module")
+def held_cube_and_block():
+    """The fixed Panda at home, a 4 cm movable cube (half extent 0.02) and a block whose top face
+    is at z = 0.25 (half extent 0.05 centred at (0.6, 0.4, 0.2)), away from the arm."""
+    from common.scene import Body, Box, Scene, panda_robot
+
+    block = Body("block", Box((0.05, 0.05, 0.05)), Pose((0.6, 0.4, 0.2)))
+    cube = Body("cube", Box((0.02, 0.02, 0.02)), Pose((0.0, 0.6, 0.02)), movable=True)
+    yield from _literal_world(Scene((block, cube), panda_robot()))
+
+
+def _cube_check(world, separation):
+    checker = CollisionChecker(world)
+    q = (0.8 - separation, 0.0, 1.0, 0.0)
+    return checker(q), checker.contacts(q)
+
+
+def _platform_check(world, separation):
+    checker = CollisionChecker(world)
+    q = (0.6 - separation, 0.0, 0.0) + world.scene.robot.home
+    return checker(q), checker.contacts(q)
+
+
+def _held_check(world, separation):
+    """The cube held with the grasp that puts it at (0.6, 0.4, 0.27 + separation): its bottom
+    face 0.25 + separation, right above the block's top face."""
+    from workers.world import grasp_from_poses
+
+    home = world.scene.robot.home
+    set_config(world, home)
+    grasp = grasp_from_poses(ee_pose(world), Pose((0.6, 0.4, 0.27 + separation)))
+    checker = CollisionChecker(world, HeldObject("cube", grasp))
+    try:
+        return checker(home), checker.contacts(home)
+    finally:
+        attach(world, None)
+
+
+LITERAL_CASES = {
+    "robot": ("cube_and_wall", _cube_check, ("robot", "wall")),
+    "platform": ("platform_and_block", _platform_check, ("robot", "block")),
+    "held-object": ("held_cube_and_block", _held_check, ("cube", "block")),
+}
+
+
+@pytest.mark.parametrize("case", list(LITERAL_CASES))
+@pytest.mark.parametrize("separation", FREE_SEPARATIONS)
+def test_gaps_and_penetrations_up_to_one_millimetre_are_free(case, separation, request):
+    """A gap of 5 cm, 2 mm or 0.5 mm, touching, or a penetration of 0.5 or 0.8 mm: no collision,
+    for the robot's body, a mobile base's platform and a held object alike."""
+    fixture, check, _ = LITERAL_CASES[case]
+    colliding, contacts = check(request.getfixturevalue(fixture), separation)
+    assert not colliding and contacts == []
+
+
+@pytest.mark.parametrize("case", list(LITERAL_CASES))
+@pytest.mark.parametrize("separation", COLLIDING_SEPARATIONS)
+def test_penetrations_deeper_than_one_millimetre_are_collisions(case, separation, request):
+    """A penetration of 1.2, 2 or 5 mm is a collision, reported between the right two bodies
+    with the penetration as its (negative) distance."""
+    fixture, check, bodies = LITERAL_CASES[case]
+    colliding, contacts = check(request.getfixturevalue(fixture), separation)
+    assert colliding
+    (contact,) = contacts
+    assert {contact.body_a, contact.body_b} == set(bodies)
+    assert contact.distance == pytest.approx(separation, abs=1e-5)
