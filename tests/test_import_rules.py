@@ -11,15 +11,21 @@ happens to import that file:
   ``coordinator`` or ``cli``;
 - a domain's abstract side (everything but ``refiners.py``) imports neither the simulator, the
   planner nor ``workers``;
-- only ``coordinator/api`` and ``coordinator/service`` (and ``cli``) use the web stack, and what a
-  worker process loads at module level (``workers.service`` and everything it imports, followed
-  through the project's modules) reaches none of it.
+- only ``coordinator/api`` and ``coordinator/service`` (and ``cli``) use the web stack, and no
+  chain of imports (function-level ones too) from what a worker process runs (``stamp worker``'s
+  module, ``workers.service``, the executor and its job, every domain's refiners) reaches it,
+  nor any ``coordinator`` module; a copy of the tree with such a chain added shows the check
+  finds it.
 """
 
 from __future__ import annotations
 
 import ast
-from collections.abc import Iterator
+import functools
+import shutil
+import tomllib
+from collections import deque
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import pytest
@@ -30,13 +36,14 @@ SIMULATION = {"pybullet", "pybullet_data", "ompl"}
 WEB = {"fastapi", "starlette", "uvicorn", "pydantic", "httptools", "uvloop"}
 
 
-def module_name(path: Path) -> str:
-    parts = path.relative_to(ROOT).with_suffix("").parts
+def module_name(path: Path, root: Path = ROOT) -> str:
+    parts = path.relative_to(root).with_suffix("").parts
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def modules() -> dict[str, Path]:
-    return {module_name(p): p for package in PACKAGES for p in (ROOT / package).rglob("*.py")}
+def modules(root: Path = ROOT) -> dict[str, Path]:
+    """Every module of the project's packages under ``root``, by dotted name."""
+    return {module_name(p, root): p for package in PACKAGES for p in (root / package).rglob("*.py")}
 
 
 def _names(node: ast.Import | ast.ImportFrom, package: str) -> Iterator[str]:
@@ -53,11 +60,24 @@ def _names(node: ast.Import | ast.ImportFrom, package: str) -> Iterator[str]:
     yield from (f"{name}.{alias.name}" for alias in node.names)
 
 
-def imports(path: Path, module_level_only: bool = False) -> Iterator[str]:
+def imports(path: Path, module_level_only: bool = False, root: Path = ROOT) -> Iterator[str]:
     """The modules ``path`` imports: anywhere in it, or only those it runs when imported
     (outside functions and ``if TYPE_CHECKING:`` blocks)."""
+    stat = path.stat()
+    yield from _imports(path, stat.st_mtime_ns, stat.st_size, module_level_only, root)
+
+
+@functools.lru_cache(maxsize=None)
+def _imports(path: Path, _mtime: int, _size: int, module_level_only: bool,
+             root: Path) -> tuple[str, ...]:
+    """:func:`imports`, parsed once per version of the file (the walks below visit each module
+    from many places)."""
+    return tuple(_parse_imports(path, module_level_only, root))
+
+
+def _parse_imports(path: Path, module_level_only: bool, root: Path) -> Iterator[str]:
     tree = ast.parse(path.read_text(), str(path))
-    name = module_name(path)
+    name = module_name(path, root)
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     if not module_level_only:
         for node in ast.walk(tree):
@@ -82,52 +102,104 @@ def top(name: str) -> str:
     return name.split(".")[0]
 
 
-def offenders(prefix: str, banned: set[str], exempt: tuple[str, ...] = ()) -> list[str]:
+def offenders(prefix: str, banned: set[str], exempt: tuple[str, ...] = (),
+              root: Path = ROOT) -> list[str]:
     found = []
-    for name, path in modules().items():
+    for name, path in modules(root).items():
         if not (name == prefix or name.startswith(prefix + ".")) or name.startswith(exempt):
             continue
-        for imported in imports(path):
+        for imported in imports(path, root=root):
             if top(imported) in banned:
-                found.append(f"{path.relative_to(ROOT)} imports {imported}")
+                found.append(f"{path.relative_to(root)} imports {imported}")
     return sorted(set(found))
 
 
-def module_level_closure(start: str) -> set[str]:
-    """Every module the project module ``start`` loads at import time, followed through the
-    project's own modules (third-party ones by their top-level name)."""
-    known = modules()
-    seen, todo, outside = set(), [start], set()
+def _import_graph_walk(start: str, root: Path, module_level_only: bool) -> dict[str, str | None]:
+    """Breadth first from the project module ``start`` along its imports: every module reached
+    (project modules by name, third-party ones by their top-level name), each mapped to the
+    module that first imported it (``start`` to ``None``)."""
+    known = modules(root)
+    parent: dict[str, str | None] = {start: None}
+    todo = deque([start])
     while todo:
-        name = todo.pop()
-        if name in seen:
-            continue
-        seen.add(name)
+        name = todo.popleft()
         path = known.get(name)
         if path is None:
-            continue
-        for imported in imports(path, module_level_only=True):
+            continue  # third party: not followed
+        for imported in imports(path, module_level_only, root):
             if top(imported) in PACKAGES:
                 # "from a.b import c": a.b, and a.b.c when c is a module; parents load too.
                 parts = imported.split(".")
-                for i in range(1, len(parts) + 1):
-                    candidate = ".".join(parts[:i])
-                    if candidate in known:
-                        todo.append(candidate)
+                reached = [c for c in (".".join(parts[:i]) for i in range(1, len(parts) + 1))
+                           if c in known]
             else:
-                outside.add(top(imported))
-    return seen | outside
+                reached = [top(imported)]
+            for module in reached:
+                if module not in parent:
+                    parent[module] = name
+                    todo.append(module)
+    return parent
+
+
+def module_level_closure(start: str, root: Path = ROOT) -> set[str]:
+    """Every module the project module ``start`` loads at import time, followed through the
+    project's own modules (third-party ones by their top-level name)."""
+    return set(_import_graph_walk(start, root, module_level_only=True))
+
+
+def _banned(module: str, banned: Iterable[str]) -> bool:
+    return any(module == b or module.startswith(b + ".") for b in banned)
+
+
+def import_path(start: str, banned: Iterable[str], root: Path = ROOT,
+                module_level_only: bool = False) -> list[str] | None:
+    """The shortest chain of imports from ``start`` to a module in ``banned`` (a package name
+    covers its submodules), function-level imports included unless ``module_level_only``:
+    ``["workers.x", "common.y", "fastapi"]``; ``None`` when there is none."""
+    banned = tuple(banned)
+    parent = _import_graph_walk(start, root, module_level_only)
+    for module in parent:  # in breadth-first order: the first hit has the shortest chain
+        if _banned(module, banned):
+            chain = [module]
+            while (before := parent[chain[-1]]) is not None:
+                chain.append(before)
+            return chain[::-1]
+    return None
+
+
+def worker_entry_points(root: Path = ROOT) -> list[str]:
+    """What a worker process runs: its service loop (``stamp worker``), the executor child and
+    the job it runs, and every domain's refiners (the ``stamp.refiners`` entry points)."""
+    project = tomllib.loads((root / "pyproject.toml").read_text())["project"]
+    refiners = project["entry-points"]["stamp.refiners"].values()
+    return ["cli.network_commands", "workers.service", "workers.executor", "workers.refine_path",
+            *sorted({target.split(":")[0] for target in refiners})]
+
+
+WORKER_BANNED = (*sorted(WEB), "coordinator", "cli.serve_command", "cli.client_commands")
+"""What no import path from a worker entry point may reach: the web stack, any coordinator
+module (``coordinator.api`` among them) and the command-line modules that serve or call it."""
+
+
+def copy_of_the_tree(tmp_path: Path) -> Path:
+    """The project's packages and ``pyproject.toml`` copied under ``tmp_path`` (to break a rule
+    in, never in the real tree)."""
+    tree = tmp_path / "tree"
+    for package in PACKAGES:
+        shutil.copytree(ROOT / package, tree / package,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    shutil.copy(ROOT / "pyproject.toml", tree / "pyproject.toml")
+    return tree
 
 
 def test_the_checker_sees_imports_inside_functions_and_relative_ones(tmp_path):
-    sample = ROOT / "common" / "_import_rules_probe.py"
+    tree = copy_of_the_tree(tmp_path)
+    sample = tree / "common" / "_import_rules_probe.py"
     sample.write_text("from . import scene\n\ndef f():\n    import pybullet\n")
-    try:
-        assert "common.scene" in set(imports(sample))
-        assert offenders("common", SIMULATION) == ["common/_import_rules_probe.py imports "
-                                                   "pybullet"]
-    finally:
-        sample.unlink()
+    assert "common.scene" in set(imports(sample, root=tree))
+    assert offenders("common", SIMULATION, root=tree) == [
+        "common/_import_rules_probe.py imports pybullet"]
+    assert offenders("common", SIMULATION) == []  # the real tree is untouched
 
 
 def test_common_imports_no_other_layer():
@@ -160,12 +232,49 @@ def test_a_domain_s_abstract_side_needs_neither_simulator_nor_workers(domain):
                      exempt=exempt) == []
 
 
-def test_what_a_worker_process_loads_reaches_no_web_stack():
-    loaded = module_level_closure("workers.service")
-    assert "workers.executor" in loaded  # the closure is followed
-    loaded |= module_level_closure("workers.refine_path")  # what the executor child runs
+def test_no_import_path_from_a_worker_entry_point_reaches_the_web_stack():
+    """Every import (function-level ones too: a call may run them) followed transitively from
+    what a worker runs: none reaches FastAPI, uvicorn, ``coordinator.api`` or the rest."""
+    entries = worker_entry_points()
+    assert "domains.find_the_can.refiners" in entries  # the refiners are read from pyproject
+    reached = set()
+    for entry in entries:
+        assert import_path(entry, WORKER_BANNED) is None, import_path(entry, WORKER_BANNED)
+        reached |= set(_import_graph_walk(entry, ROOT, module_level_only=False))
+    # The walk is followed through the project: the simulator and planner modules are reached.
+    assert {"workers.executor", "workers.motion", "pybullet", "ompl"} <= reached
+
+
+def test_the_worker_check_finds_a_web_import_two_modules_away(tmp_path):
+    """In a copy of the tree, a worker module that imports a helper whose function imports
+    uvicorn, and a refiner that imports the HTTP app: the check names both chains."""
+    tree = copy_of_the_tree(tmp_path)
+    (tree / "common" / "_web_probe.py").write_text("def serve():\n    import uvicorn\n")
+    refine_path = tree / "workers" / "refine_path.py"
+    refine_path.write_text(refine_path.read_text() + "\nfrom common import _web_probe\n")
+    refiners = tree / "domains" / "find_the_can" / "refiners.py"
+    refiners.write_text(refiners.read_text()
+                        + "\n\ndef _status():\n    from coordinator.api import app\n")
+    assert import_path("workers.refine_path", WORKER_BANNED, tree) == [
+        "workers.refine_path", "common._web_probe", "uvicorn"]
+    assert import_path("workers.service", WORKER_BANNED, tree)[-2:] == [
+        "common._web_probe", "uvicorn"]
+    chain = import_path("domains.find_the_can.refiners", WORKER_BANNED, tree)
+    assert chain[0] == "domains.find_the_can.refiners" and chain[1] == "coordinator"
+    assert import_path("domains.find_the_can.refiners", ("coordinator.api",), tree) == [
+        "domains.find_the_can.refiners", "coordinator.api"]
+    # Module-level only, a function-level import is not seen: hence the full walk above.
+    assert import_path("domains.find_the_can.refiners", ("coordinator.api",), tree,
+                       module_level_only=True) is None
+
+
+def test_the_stamp_command_loads_no_web_stack_before_its_sub_command_runs():
+    """``stamp worker`` starts as ``cli.main``: what that loads at import time (every
+    sub-command's module) reaches no web stack and no coordinator service."""
+    loaded = module_level_closure("cli.main")
+    assert "cli.network_commands" in loaded and "cli.serve_command" in loaded
     assert not loaded & WEB, sorted(loaded & WEB)
-    assert not {m for m in loaded if top(m) in ("coordinator", "cli")}
+    assert not {m for m in loaded if _banned(m, ("coordinator.api", "coordinator.service"))}
 
 
 def test_the_http_api_loads_no_simulator_and_no_worker_module():

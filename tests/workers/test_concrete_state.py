@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 from hypothesis import given
@@ -82,14 +87,51 @@ def test_held_object_must_not_have_a_free_pose():
         ConcreteState.make(RobotConfig(()), {"red": Pose()}, held=HeldObject("red", Pose()))
 
 
-def test_digest_is_stable_across_processes():
-    # A literal: Python's hash() of str changes per process, the digest must not.
-    state = ConcreteState.make(RobotConfig((0.0, 1.0)), {"red": Pose((1.0, 2.0, 3.0))})
-    assert (
-        state.digest()
-        == ConcreteState.make(RobotConfig((0.0, 1.0)), {"red": Pose((1.0, 2.0, 3.0))}).digest()
+# The states whose digests are compared across processes: built by the same source text here
+# and in each child, with names and flags given out of order and every kind of flag value, so a
+# digest that depended on set or dict order, or on ``hash()`` of a string, would show.
+_STATES_SOURCE = """
+from common.concrete_state import ConcreteState, HeldObject, Pose, RobotConfig
+
+states = [
+    ConcreteState.make(RobotConfig((0.0, 1.0)), {"red": Pose((1.0, 2.0, 3.0))}),
+    ConcreteState.make(
+        RobotConfig((0.1, -0.2, 0.3), Pose((0.5, -1.5, 0.0), (0.0, 0.0, 0.3826834, 0.9238795))),
+        objects={"zeta": Pose((0.6, -0.1, 0.02)), "alpha": Pose((0.5, 0.1, 0.02)),
+                 "mu": Pose((0.0, 0.3, 0.1), (0.1, -0.2, 0.3, 0.9))},
+        held=HeldObject("green", Pose((0.0, 0.0, 0.05))),
+        flags={"mode": "idle", "crushed:alpha": True, "charge": 3, "level": 0.5,
+               "hidden:mu": False},
+    ),
+]
+"""
+
+
+def _digests_in_a_child(hash_seed: str) -> dict:
+    """The digests of ``_STATES_SOURCE`` computed by a fresh interpreter run with
+    ``PYTHONHASHSEED=hash_seed``, and that interpreter's ``hash()`` of a string (a control)."""
+    code = _STATES_SOURCE + (
+        "import json\n"
+        "print(json.dumps({'digests': [s.digest() for s in states], 'str_hash': hash('red')}))\n"
     )
-    assert len(state.digest()) == 32
+    root = Path(__file__).resolve().parents[2]
+    env = {**os.environ, "PYTHONHASHSEED": hash_seed}
+    run = subprocess.run([sys.executable, "-c", code], cwd=root, env=env, capture_output=True,
+                         text=True, timeout=60, check=True)
+    return json.loads(run.stdout)
+
+
+def test_digest_is_the_same_in_processes_with_different_string_hashing():
+    """The coordinator merges nodes by digests computed in other processes (workers): two
+    interpreters with different ``PYTHONHASHSEED`` and this one must agree on every digest."""
+    here: dict = {}
+    exec(_STATES_SOURCE, here)  # noqa: S102
+    expected = [s.digest() for s in here["states"]]
+    first, second = _digests_in_a_child("1"), _digests_in_a_child("2")
+    # The control: the two children really hash strings differently.
+    assert first["str_hash"] != second["str_hash"]
+    assert first["digests"] == second["digests"] == expected
+    assert len(set(expected)) == len(expected) and all(len(d) == 32 for d in expected)
 
 
 def test_msgpack_round_trip_is_exact():

@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+import importlib.util
 import subprocess
 import sys
+
+import pytest
+
+from tests.test_import_rules import WORKER_BANNED, copy_of_the_tree, import_path
 
 
 def _modules_after_import(module: str) -> set[str]:
     code = f"import sys, {module}; print('\\n'.join(sys.modules))"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         timeout=120)
     return set(out.stdout.split())
 
 
@@ -24,10 +30,37 @@ def test_pure_worker_modules_need_neither_simulator_nor_planner():
         assert not {m for m in loaded if m.split(".")[0] in ("pybullet", "ompl")}, module
 
 
-def test_workers_never_import_the_web_stack():
-    for module in ("workers.world", "workers.collision", "workers.motion", "workers.ik"):
-        loaded = _modules_after_import(module)
-        assert not {m for m in loaded if m.split(".")[0] in ("fastapi", "uvicorn")}, module
+WORKER_MODULES = ("workers.world", "workers.collision", "workers.motion", "workers.ik",
+                  "workers.service")
+
+
+@pytest.mark.parametrize("module", WORKER_MODULES)
+def test_no_import_chain_from_a_worker_module_reaches_the_web_stack(module):
+    """Read statically (``ast``), every import followed through the project, function-level
+    ones too: whether FastAPI is installed, or which functions a test calls, does not matter."""
+    chain = import_path(module, WORKER_BANNED)
+    assert chain is None, " -> ".join(chain)
+
+
+def test_the_static_check_fails_for_a_worker_module_importing_fastapi_through_a_helper(tmp_path):
+    """In a copy of the tree: ``workers.ik`` imports a new helper whose function imports FastAPI;
+    the check names the chain (and the real tree still passes)."""
+    tree = copy_of_the_tree(tmp_path)
+    (tree / "workers" / "_web_helper.py").write_text("def app():\n    import fastapi\n")
+    ik = tree / "workers" / "ik.py"
+    ik.write_text(ik.read_text() + "\nfrom workers import _web_helper\n")
+    assert import_path("workers.ik", WORKER_BANNED, tree) == [
+        "workers.ik", "workers._web_helper", "fastapi"]
+    assert import_path("workers.ik", WORKER_BANNED) is None
+
+
+def test_a_worker_process_does_not_load_the_web_stack_it_could_load():
+    """At run time too (a dynamic import escapes ``ast``). FastAPI and uvicorn are installed
+    here, so their absence from ``sys.modules`` means they were not imported."""
+    assert importlib.util.find_spec("fastapi") and importlib.util.find_spec("uvicorn")
+    loaded = _modules_after_import(", ".join(WORKER_MODULES))
+    assert "workers.service" in loaded
+    assert not {m for m in loaded if m.split(".")[0] in ("fastapi", "uvicorn", "starlette")}
 
 
 def test_coordinator_and_abstract_domain_sides_never_import_pybullet_or_ompl():
@@ -47,8 +80,3 @@ def test_building_the_cli_and_domain_instances_stays_off_the_simulator():
             "('pybullet', 'ompl', 'numpy'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == [], out.stdout
-
-
-def test_workers_service_never_imports_the_web_stack():
-    loaded = _modules_after_import("workers.service")
-    assert not {m for m in loaded if m.split(".")[0] in ("fastapi", "uvicorn")}
