@@ -1,10 +1,8 @@
-"""Every public IPPC 2006/2008 problem grounds, in seconds at most (the target is 1 s, measured by
-``bench/grounding.py``; the limit here only catches blow-ups, such as a quantified effect expanded
-over every combination of its variables)."""
+"""Every public IPPC 2006/2008 problem grounds without blowing up: grounding leaves effects and
+the members of lazily grounded families uncompiled, and grounds a bounded number of actions
+eagerly. (How long grounding takes, target 1 s a file, is measured by ``bench/grounding.py``.)"""
 
 from __future__ import annotations
-
-import time
 
 import pytest
 
@@ -12,17 +10,27 @@ from common.grounding import ground
 from common.ppddl import load
 from tests.test_ppddl_benchmark_files import _problem_sets
 
-LIMIT_S = 10.0
+MAX_EAGER_ACTIONS = 100_000
+"""Eagerly grounded actions allowed for one problem. The largest file grounds 28,084
+(ippc2008 rectangle-tireworld and 2-tireworlds p15); expanding its effect-only parameters
+eagerly would make 13 million (the ``common.grounding`` docstring)."""
 
 
 @pytest.mark.slow
-def test_every_benchmark_problem_grounds_within_seconds():
-    slow = {}
+def test_every_benchmark_problem_grounds_without_compiling_what_is_lazy():
+    """Blow-ups are work done at grounding time: an effect compiled for every action (sysAdmin's
+    quantify over all 1,920 computers), a family's members made one by one, or an action schema
+    expanded over every combination of its parameters. Each shows in a counter of the task."""
+    eager_effects, made_members, too_many = {}, {}, {}
     for files, name in _problem_sets():
-        start = time.perf_counter()
         task = ground(load(files))
-        elapsed = time.perf_counter() - start
         assert task.atoms, name
-        if elapsed > LIMIT_S:
-            slow[name] = round(elapsed, 1)
-    assert not slow
+        if task._effects:
+            eager_effects[name] = len(task._effects)
+        if task.actions._made:
+            made_members[name] = len(task.actions._made)
+        if len(task.actions.eager) > MAX_EAGER_ACTIONS:
+            too_many[name] = len(task.actions.eager)
+    assert not eager_effects, "effects compiled while grounding"
+    assert not made_members, "family members made while grounding"
+    assert not too_many, f"more than {MAX_EAGER_ACTIONS} actions grounded eagerly"

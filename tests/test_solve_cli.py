@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from coordinator.solve_types import SolveOptions
 from coordinator.embedded import run_solve
+from coordinator.solve_types import SolveOptions
 from domains.registry import get_domain
 
 STAMP = [sys.executable, "-m", "cli"]
@@ -49,7 +49,10 @@ def test_solve_then_validate(tmp_path: Path, domain: str, problem: str, limit: i
         assert report["refined_paths"] == report["total_paths"] > 0
     else:
         assert 0 < report["refined_paths"] < report["total_paths"]
-    assert report["time_s"] < limit
+    # Every job came back once, from a worker that kept to the job budget: none lost (no answer
+    # within its budget), none answered twice or late (stale), no executor crashed.
+    assert (report["jobs"]["lost"], report["jobs"]["stale"], report["crashes"]) == (0, 0, 0), (
+        report["jobs"])
     times = [t for t, _ in report["timeline"]]
     coverage = [c for _, c in report["timeline"]]
     assert times == sorted(times) and coverage == sorted(coverage)
@@ -91,7 +94,7 @@ def test_bad_domain_problem_and_parameter_are_exit_code_2():
         (["solve", "cluttered_table", "--set", "whatever=1"], ["whatever"]),
         (["solve", "cluttered_table", "--set", "novalue"], ["KEY=VALUE"]),
     ]:
-        run = stamp(*args, "--workers", "0", timeout=60)
+        run = stamp(*args, "--workers", "0", "--time-limit", "5", timeout=60)
         assert run.returncode == 2, (args, run.stderr)
         assert "Traceback" not in run.stderr
         for word in words:
@@ -120,11 +123,16 @@ def test_ctrl_c_cancels_prints_the_summary_so_far_writes_the_policy_and_exits_13
     out = tmp_path / "p.json"
     solve = subprocess.Popen(
         [*STAMP, "solve", "cluttered_table", "--problem", "clear-delicate-6", "--workers", "2",
-         "--json", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        env=ENV)
-    time.sleep(4.0)  # workers up, refinement under way
-    solve.send_signal(signal.SIGINT)
-    stdout, stderr = solve.communicate(timeout=60)
+         "--time-limit", "120", "--json", "--out", str(out)], stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True, env=ENV)
+    try:
+        time.sleep(4.0)  # workers up, refinement under way
+        solve.send_signal(signal.SIGINT)
+        stdout, stderr = solve.communicate(timeout=60)
+    finally:
+        if solve.poll() is None:  # SIGINT ignored: do not leave it running
+            solve.kill()
+            solve.communicate()
     assert solve.returncode == 130, stderr
     assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr
     summary = last_json(stdout)
@@ -148,14 +156,16 @@ def _one_error_line(run: subprocess.CompletedProcess) -> str:
 ])
 def test_an_out_path_that_cannot_be_written_is_refused_before_solving(tmp_path, out, words):
     out = out.format(tmp=tmp_path)
-    run = stamp("solve", "find_the_can", "--workers", "2", "--out", out, timeout=60)
+    run = stamp("solve", "find_the_can", "--workers", "2", "--time-limit", "30", "--out", out,
+                timeout=60)
     assert run.returncode == 2
     assert _one_error_line(run) == f"error: --out {out}: {words}"  # no progress: no solve
 
 
 def test_a_written_policy_leaves_no_temporary_file(tmp_path):
     out = tmp_path / "p.json"
-    run = stamp("solve", "find_the_can", "--workers", "2", "--out", str(out), "-q", timeout=120)
+    run = stamp("solve", "find_the_can", "--workers", "2", "--time-limit", "60", "--out",
+                str(out), "-q", timeout=120)
     assert run.returncode == 0, run.stderr
     assert [p.name for p in tmp_path.iterdir()] == ["p.json"]
 

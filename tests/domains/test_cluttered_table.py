@@ -33,11 +33,14 @@ from tests.domains.support import task_of as _task
 
 BUDGET = Budget(samples_per_action=8, max_time=20.0, motion_time=1.0)
 """The coordinator's default job budget."""
+SOLVE_TIME = 60.0
+"""The budget of every abstract solve here: they take well under a second, so this only turns a
+runaway search into a ``SolverTimeout`` instead of a hang."""
 
 
 def _policy_states(task, solver, state: int) -> list[int]:
     """Every non-goal state the policy from ``state`` reaches (all outcomes followed)."""
-    result = solver.solve(state)
+    result = solver.solve(state, max_time=SOLVE_TIME)
     seen, stack, out = {state}, [state], []
     while stack:
         s = stack.pop()
@@ -171,7 +174,7 @@ def test_packaged_domain_file_is_valid_ppddl_on_its_own():
 def test_solver_picks_the_target_straight_away_before_any_obstruction_is_known():
     instance = DOMAIN.build("cluttered-15", seed=1)
     task = _task(instance)
-    result = LAOStar(task).solve(task.init)
+    result = LAOStar(task).solve(task.init, max_time=SOLVE_TIME)
     assert result.goal_probability == 1.0 and result.expected_cost == 1.0
     assert task.actions[result.action_for(task.init)].args[0] == "target"
 
@@ -205,7 +208,7 @@ def test_with_obstructions_the_policy_clears_the_sector_with_the_sturdy_neighbou
              f"(obstructs traj_pick_target_60 {sturdy})", f"(obstructs traj_pick_target_60 {d2})",
              *(f"(obstructs traj_pick_target_120 {c})" for c in lay.neighbours)]
     task = _task(instance)
-    result = LAOStar(task).solve(task.with_facts(task.init, facts))
+    result = LAOStar(task).solve(task.with_facts(task.init, facts), max_time=SOLVE_TIME)
     p = instance.params["crush_probability"]
     assert result.goal_probability == 1.0
     # Sector 60: the sturdy can (pick, place aside: 2), d2 (2 + 2p in expectation), the target.
@@ -245,7 +248,7 @@ def test_named_outcomes_match_the_ppddl_in_every_state_the_policy_reaches(n, p, 
              for t, c in data.draw(st.lists(st.sampled_from(pairs), max_size=5, unique=True))]
     solver = LAOStar(task)
     root = task.with_facts(task.init, real)
-    assert solver.solve(root).goal_probability == 1.0
+    assert solver.solve(root, max_time=SOLVE_TIME).goal_probability == 1.0
     for start in (task.init, root, task.with_facts(root, extra)):
         for state in _policy_states(task, solver, start):
             for action in task.applicable(state):
@@ -304,7 +307,7 @@ def _rtl_path(task, instance, solver, state, follow):
     """The policy's path from ``state`` as steps, following outcome ``follow`` where it exists
     (else ``ok``), with the abstract state after each step."""
     steps, states = [], []
-    result = solver.solve(state)
+    result = solver.solve(state, max_time=SOLVE_TIME)
     while (a := result.action_for(state)) is not None:
         matched = {m.name: m for m in match_outcomes(task, state, a,
                                                      instance.outcomes(_ref(task, a)))}
@@ -354,7 +357,7 @@ def test_cluttered_15_is_refined_after_the_obstructions_are_discovered(cache, re
     # policy picks one at least: refine the branch where every delicate can is crushed (and goes
     # to the bin), from the start state.
     root = task.with_facts(task.init, discovered)
-    assert solver.solve(root).goal_probability == 1.0
+    assert solver.solve(root, max_time=SOLVE_TIME).goal_probability == 1.0
     steps, _ = _rtl_path(task, instance, solver, root, "crushed")
     crushed = [s.action.args[0] for s in steps if s.outcome == "crushed"]
     assert crushed and set(crushed) <= set(lay.delicate) and steps[-1].action.args[0] == "target"
@@ -379,7 +382,7 @@ def test_cluttered_15_is_refined_after_the_obstructions_are_discovered(cache, re
 def _clear_path(m, follow):
     """The policy's RTL path from the root of ``m`` (an ``AbstractModel``) as steps, following
     ``follow(action, named outcomes)`` at each step, with the leaf state."""
-    plan = m.solve(m.init, None)
+    plan = m.solve(m.init, None, max_time=SOLVE_TIME)
     state, steps = m.init, []
     while (a := plan.action_for(state, None)) is not None:
         outcomes = {o.name: o for o in m.outcomes(state, a)}
@@ -563,11 +566,11 @@ def test_clear_policy_has_goal_probability_one_and_two_to_the_k_paths(problem, k
 
     instance = DOMAIN.build(problem, seed=1)
     m = AbstractModel(instance)
-    plan = m.solve(m.init, None)
+    plan = m.solve(m.init, None, max_time=SOLVE_TIME)
     evaluation = PlanEvaluator(m, plan).evaluate(m.init, None, 64)
     assert evaluation.goal_probability == pytest.approx(1.0)
     assert evaluation.paths == 2 ** k
-    result = LAOStar(m.task).solve(m.init)
+    result = LAOStar(m.task).solve(m.init, max_time=SOLVE_TIME)
     # No search over the orders of the cans: 436 states at K = 6, 2495 at K = 8; 31244 at K = 6
     # without the order.
     assert result.states_expanded < 12 * 2 ** k
@@ -590,7 +593,7 @@ def test_clear_outcomes_match_the_ppddl_in_every_state_the_policy_reaches(k, ext
     task = _task(instance)
     _, m = layout_and_model(instance.params, seed)
     solver = LAOStar(task)
-    assert solver.solve(task.init).goal_probability == pytest.approx(1.0)
+    assert solver.solve(task.init, max_time=SOLVE_TIME).goal_probability == pytest.approx(1.0)
     # Failure facts a refinement could report: a bystander in a can's way (it becomes movable),
     # then a few more at random.
     starts = [task.init]
@@ -599,7 +602,7 @@ def test_clear_outcomes_match_the_ppddl_in_every_state_the_policy_reaches(k, ext
         traj = data.draw(st.sampled_from([t for _, t in m.picks(data.draw(
             st.sampled_from(m.clear)))]))
         starts.append(task.with_facts(task.init, [f"(obstructs {traj} {bystander})"]))
-        assert solver.solve(starts[-1]).goal_probability == pytest.approx(1.0)
+        assert solver.solve(starts[-1], max_time=SOLVE_TIME).goal_probability == pytest.approx(1.0)
     pairs = [(t, c) for t in m.trajectories for c in m.cans]
     extra_facts = [f"(obstructs {t} {c})"
                    for t, c in data.draw(st.lists(st.sampled_from(pairs), max_size=4,
@@ -655,9 +658,9 @@ def test_every_can_is_refined_into_the_bin_or_the_side_area(cache, problem, foll
 @pytest.mark.slow
 def test_clear_delicate_4_is_solved_and_validated_end_to_end(tmp_path):
     from common.policy_file import read_policy, write_policy
-    from coordinator.solve_types import SolveOptions
-    from coordinator.policy_export import policy_file
     from coordinator.embedded import run_solve
+    from coordinator.policy_export import policy_file
+    from coordinator.solve_types import SolveOptions
     from workers.replay_pool import PARALLEL_MIN_STATES, estimated_states
     from workers.validate import validate_policy
 
@@ -666,7 +669,13 @@ def test_clear_delicate_4_is_solved_and_validated_end_to_end(tmp_path):
     assert summary["status"] == "solved", summary
     assert summary["coverage"] == pytest.approx(1.0)
     assert summary["refined_paths"] == summary["total_paths"] == 16
-    assert summary["time_s"] < 30
+    # The work it took, from the tree's shape (4 cans, each pick crushing it or not): 15 pick
+    # edges and 30 place edges, each refined once; 61 nodes (the root, then two children per
+    # pick and one per place); one successful job per leaf, so no path was refined twice.
+    assert summary["refined_actions"] == (2**4 - 1) + 2 * (2**4 - 1)
+    assert summary["dag_nodes"] == 1 + 2 * (2**4 - 1) + 2 * (2**4 - 1)
+    assert summary["jobs"]["done"] - summary["jobs"]["failed"] == 16, summary["jobs"]
+    assert (summary["jobs"]["lost"], summary["jobs"]["stale"]) == (0, 0), summary["jobs"]
     path = tmp_path / "clear-delicate-4.json"
     write_policy(policy_file(solve), path)
     report = validate_policy(read_policy(path))

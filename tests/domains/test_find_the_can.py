@@ -11,7 +11,6 @@ revealed object penetrates nothing.
 from __future__ import annotations
 
 import math
-import statistics
 import subprocess
 import sys
 from dataclasses import replace
@@ -40,13 +39,17 @@ from tests.domains.support import action_ref as _ref
 from tests.domains.support import task_of as _task
 
 BUDGET = Budget(samples_per_action=10, max_time=10.0, motion_time=0.5)
-"""A job budget well above what a find-the-can job needs (~0.1-0.3 s)."""
+"""A job budget well above what a find-the-can job needs (~0.1-0.3 s, one or two candidates an
+action)."""
+SOLVE_TIME = 60.0
+"""The budget of every abstract solve here (each takes milliseconds): a runaway search becomes a
+``SolverTimeout``, not a hang."""
 
 
 def _policy_paths(instance) -> list[tuple[float, tuple[PathStep, ...]]]:
     """The RTL paths of the optimal policy from the start: (probability, steps)."""
     task = _task(instance)
-    result = LAOStar(task).solve(task.init)
+    result = LAOStar(task).solve(task.init, max_time=SOLVE_TIME)
     paths = []
 
     def walk(state: int, probability: float, steps: tuple[PathStep, ...]) -> None:
@@ -159,7 +162,7 @@ def test_the_ppddl_parses_and_grounds_every_action():
 ])
 def test_the_optimal_policy_opens_the_likelier_drawer_first(problem, cost, first):
     task = _task(DOMAIN.build(problem))
-    result = LAOStar(task).solve(task.init)
+    result = LAOStar(task).solve(task.init, max_time=SOLVE_TIME)
     assert result.goal_probability == pytest.approx(1.0)
     assert result.expected_cost == pytest.approx(cost)
     assert task.actions[result.action_for(task.init)].name == first
@@ -195,7 +198,7 @@ def test_the_policy_has_a_found_path_and_an_empty_path():
 def test_any_prior_gives_goal_probability_one_at_the_cheaper_order(p):
     instance = DOMAIN.build(overrides={"p_upper": repr(p)})
     task = _task(instance)
-    result = LAOStar(task).solve(task.init)
+    result = LAOStar(task).solve(task.init, max_time=SOLVE_TIME)
     assert result.goal_probability == pytest.approx(1.0)
     assert result.expected_cost == pytest.approx(min(2 * p + 4 * (1 - p), 2 * (1 - p) + 4 * p))
     paths = _policy_paths(instance)
@@ -240,7 +243,8 @@ def test_each_policy_path_refines_and_its_policy_file_validates(problem, cache, 
         job = _job(instance, steps, name=f"path{k}")
         result = refine_path(job, cache)
         assert result.refined, result.failure
-        assert result.time_s < 5.0
+        # Few candidates an action (measured: 1 to 1.5), far from the budget's 10.
+        assert sum(result.samples_per_depth) <= 2 * len(steps), result.samples_per_depth
         path = tmp_path / f"path{k}.json"
         write_policy(policy_from_path(job, result, goal=instance.goal, root_atoms=root_atoms),
                      path)
@@ -374,16 +378,21 @@ def test_a_hidden_can_cannot_be_picked(cache):
 @pytest.mark.slow
 @pytest.mark.parametrize("problem", ["find-the-can", "find-the-can-lower-likely"])
 def test_jobs_succeed_on_the_first_try_across_seeds(problem, cache):
-    """OMPL-style statistics: every path of the policy, 8 job seeds on a jittered layout each."""
+    """OMPL-style statistics: every path of the policy, 8 job seeds on a jittered layout each.
+    Nearly every job is refined, and an action rarely needs more than its first candidate: a
+    sampler or IK regression shows as candidates drawn. (Its speed is measured by
+    ``bench/solve.py``'s find-the-can solve and ``bench/service.py``'s warm section.)"""
     from workers.refine_path import refine_path
 
     instance = DOMAIN.build(problem, seed=7)
-    times, failures = [], []
+    jobs, actions, candidates, failures = 0, 0, 0, []
     for probability, steps in _policy_paths(instance):
         for seed in range(8):
             result = refine_path(_job(instance, steps, seed=seed), cache)
-            times.append(result.time_s / len(steps))
+            jobs += 1
+            actions += len(steps)
+            candidates += sum(result.samples_per_depth)
             if not result.refined:
                 failures.append((seed, result.failure))
-    assert len(failures) <= 0.05 * len(times), failures
-    assert statistics.median(times) < 0.5  # seconds per action (measured: ~0.06)
+    assert len(failures) <= 0.05 * jobs, failures
+    assert candidates <= 1.5 * actions, (candidates, actions)  # measured: 55 for 48 actions

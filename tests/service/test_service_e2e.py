@@ -140,7 +140,8 @@ def _stamp(*args: str, server: Server, **kw) -> subprocess.CompletedProcess:
 def test_the_command_line_clients_submit_watch_and_fetch(tmp_path):
     with Server(tmp_path / "stamp.db", workers=2) as server:
         submitted = _stamp("submit", "cluttered_table", "--problem", "clear-delicate-4",
-                           "--set", "crush_probability=0.5", "--seed", "2", server=server)
+                           "--set", "crush_probability=0.5", "--seed", "2", "--time-limit", "120",
+                           server=server)
         assert submitted.returncode == 0, submitted.stderr
         problem_id = submitted.stdout.strip()
         request = server.get(f"/v1/problems/{problem_id}").json()["request"]
@@ -161,7 +162,8 @@ def test_the_command_line_clients_submit_watch_and_fetch(tmp_path):
         slow = _stamp("submit", "cluttered_table", "--problem", "clear-delicate-6",
                       "--time-limit", "0.5", server=server).stdout.strip()
         assert _stamp("watch", slow, "-q", server=server).returncode == 3
-        doomed = server.submit(domain="cluttered_table", problem="clear-delicate-6", seed=3)
+        doomed = server.submit(domain="cluttered_table", problem="clear-delicate-6", seed=3,
+                               time_limit=120)
         watcher = subprocess.Popen([sys.executable, "-m", "cli", "watch", doomed, "-q"],
                                    cwd=ROOT, env=dict(os.environ, STAMP_SERVER=server.url),
                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -191,7 +193,7 @@ def test_after_kill_9_a_restart_keeps_every_problem_and_finishes_the_unfinished(
     db = tmp_path / "stamp.db"
     first = Server(db, workers=2).start()
     try:
-        done_id = first.submit(domain="find_the_can", seed=1)
+        done_id = first.submit(domain="find_the_can", seed=1, time_limit=60)
         done = first.wait_ended(done_id)
         assert done["status"] == "solved"
         policy = first.get(f"/v1/problems/{done_id}/policy").content

@@ -7,6 +7,7 @@ import time
 
 import pytest
 
+import workers.concretize as concretize_module
 from workers.concretize import Concretization, Failure, concretize, from_candidates
 
 
@@ -90,18 +91,36 @@ def test_samples_per_action_bounds_an_infinite_generator():
     assert result.samples_per_depth == (4, 16)
 
 
-def test_deadline_stops_the_search():
+class _FakeClock:
+    """Stands in for the ``time`` module of ``workers.concretize``: ``perf_counter`` is what the
+    test says, so a deadline is a number of candidates rather than a race with the machine."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def perf_counter(self) -> float:
+        return self.now
+
+    def __getattr__(self, name):
+        return getattr(time, name)
+
+
+def test_deadline_stops_the_search_after_the_candidates_its_budget_pays_for(monkeypatch):
+    """Each candidate of ``slow`` costs 1 s of the clock: a 20 s budget draws exactly 20 of them
+    (and the one of ``a``), then the search reports ``timeout`` though 10**6 were allowed."""
+    clock = _FakeClock()
+    monkeypatch.setattr(concretize_module, "time", clock)
+
     def slow(state, deadline):
         while True:
-            time.sleep(0.01)
+            clock.now += 1.0
             yield Failure(("(slow)",))
 
-    t0 = time.perf_counter()
     result = concretize(
-        (), [_pick("a", itertools.count()), slow], max_time=0.2, samples_per_action=10**6
+        (), [_pick("a", itertools.count()), slow], max_time=20.0, samples_per_action=10**6
     )
     assert result.status == "timeout"
-    assert time.perf_counter() - t0 < 0.5
+    assert result.samples_per_depth == (1, 20)
 
 
 def test_empty_sequence_is_trivially_refined():

@@ -10,6 +10,7 @@ import time
 import pytest
 
 from common.concrete_state import HeldObject, Pose
+from workers import motion
 from workers.collision import CollisionChecker
 from workers.motion import (
     JOINT_RESOLUTION,
@@ -120,22 +121,72 @@ def test_unknown_planner_is_an_error():
         )
 
 
-def test_impossible_query_times_out_within_budget():
-    t0 = time.perf_counter()
-    r = plan_motion((0.1, 0.1), (0.9, 0.1), _wall_2d(False), UNIT, max_time=0.3, seed=0)
+ITERATION_CHECKS = 50
+"""Checks one RRTConnect iteration can make in the unit square after its termination condition
+last said go on: a sample, one extension and one connection of a few motions of at most 6
+states each (the default range is about 0.28, the resolution 0.05). Measured: at most 5
+over 20 seeds."""
+
+
+class _CheckClock:
+    """Stands in for the ``time`` module of ``workers.motion``: ``perf_counter`` moves only when
+    ``tick`` is called (once per validity check), so a budget in seconds becomes a number of
+    checks and the test does not depend on the machine's speed."""
+
+    def __init__(self, seconds_per_check: float) -> None:
+        self.now = 0.0
+        self.step = seconds_per_check
+
+    def tick(self) -> None:
+        self.now += self.step
+
+    def perf_counter(self) -> float:
+        return self.now
+
+    def __getattr__(self, name):
+        return getattr(time, name)
+
+
+def test_an_impossible_query_times_out_once_its_budget_is_spent(monkeypatch):
+    """A 0.3 s budget at 1 ms per check is 300 checks: the planner uses them, then stops within
+    one iteration and reports ``timeout`` (a planner that ignored ``max_time`` would go on to
+    the hang guard: at 30 s of check time ``cancel`` is set and the status is ``cancelled``)."""
+    clock = _CheckClock(0.001)
+    monkeypatch.setattr(motion, "time", clock)
+    wall, hang_guard = _wall_2d(False), threading.Event()
+
+    def is_valid(q):
+        clock.tick()
+        if clock.now > 30.0:
+            hang_guard.set()
+        return wall(q)
+
+    r = plan_motion((0.1, 0.1), (0.9, 0.1), is_valid, UNIT, max_time=0.3, seed=0,
+                    cancel=hang_guard)
     assert r.status == "timeout" and r.path == ()
-    assert time.perf_counter() - t0 < 0.6
+    assert 299 <= r.checks <= 300 + ITERATION_CHECKS
 
 
-def test_cancel_event_stops_planning():
-    cancel = threading.Event()
-    threading.Timer(0.2, cancel.set).start()
-    t0 = time.perf_counter()
-    r = plan_motion(
-        (0.1, 0.1), (0.9, 0.1), _wall_2d(False), UNIT, max_time=30.0, seed=0, cancel=cancel
-    )
-    assert r.status == "cancelled"
-    assert time.perf_counter() - t0 < 1.0
+def test_a_cancel_from_another_thread_stops_planning_within_one_iteration():
+    """Another thread sets ``cancel`` once the planner has made 200 checks (the planner waits for
+    it at that check): the call returns ``cancelled`` within one more iteration's checks, not at
+    the end of its 30 s budget."""
+    cancel, reached = threading.Event(), threading.Event()
+    wall, checks = _wall_2d(False), [0]
+
+    def is_valid(q):
+        checks[0] += 1
+        if checks[0] == 200:
+            reached.set()
+            cancel.wait(10.0)
+        return wall(q)
+
+    canceller = threading.Thread(target=lambda: reached.wait(30.0) and cancel.set())
+    canceller.start()
+    r = plan_motion((0.1, 0.1), (0.9, 0.1), is_valid, UNIT, max_time=30.0, seed=0, cancel=cancel)
+    canceller.join(30.0)
+    assert r.status == "cancelled" and r.path == ()
+    assert 200 <= r.checks <= 200 + ITERATION_CHECKS
 
 
 def test_invalid_endpoints_are_reported():

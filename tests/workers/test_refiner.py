@@ -10,9 +10,13 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 
 import pytest
 
+import workers.concretize as concretize_module
+import workers.refine_path as refine_path_module
+import workers.refiner as refiner_module
 from common.concrete_state import ConcreteState, RobotConfig
 from common.path_cost import PRODUCT, SUM, path_cost
 from common.pick_place import (
@@ -152,16 +156,38 @@ def test_failure_reports_depth_facts_and_the_prefix():
     assert result.samples_per_depth == (2, 6, 0)
 
 
-def test_time_budget_gives_a_timeout_result():
+class _FakeClock:
+    """Stands in for the ``time`` module of the refinement modules: ``perf_counter`` moves only
+    when the test moves it, so a time budget is a number of candidates."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def perf_counter(self) -> float:
+        return self.now
+
+    def __getattr__(self, name):
+        return getattr(time, name)
+
+
+def test_time_budget_gives_a_timeout_result_after_the_candidates_it_pays_for(monkeypatch):
+    """A refiner that never runs out, each candidate costing 1/16 s: a 1 s job budget draws 16
+    candidates (not the 10**9 allowed), and the result says ``timeout`` with a failure."""
+    clock = _FakeClock()
+    for module in (concretize_module, refine_path_module, refiner_module):
+        monkeypatch.setattr(module, "time", clock)
+
     def forever(state, action, outcomes, ctx):
         while True:
+            clock.now += 1 / 16
             yield Failure(("(slow)",))
 
     slow = ActionRefiner("slow", forever)
-    job = _job([_step("slow")], budget=Budget(samples_per_action=10**9, max_time=0.2))
+    job = _job([_step("slow")], budget=Budget(samples_per_action=10**9, max_time=1.0))
     result = refine_path(job, _cache({"slow": slow}))
     assert result.status == "timeout" and result.failure is not None
-    assert result.time_s < 1.0
+    assert result.samples_per_depth == (16,)
+    assert result.time_s == 1.0
 
 
 def test_a_concretization_missing_an_outcome_breaks_the_contract():
