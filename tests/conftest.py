@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -19,6 +20,23 @@ def shared_path(*parts: str) -> Path:
             pytest.fail(message)
         pytest.skip(message)
     return path
+
+
+@pytest.fixture(autouse=True)
+def solver_budget(monkeypatch):
+    """Every SSP solve a test makes, directly or through the coordinator, has a budget: a solve
+    without one fails at once, so that a solver that loops fails in seconds instead of hanging
+    the run."""
+    from coordinator.ssp.lao import LAOStar
+
+    unbounded = LAOStar.solve
+
+    def solve(self, state, max_time=math.inf):
+        if not math.isfinite(max_time):
+            raise AssertionError("an SSP solve without a budget (max_time) in a test")
+        return unbounded(self, state, max_time=max_time)
+
+    monkeypatch.setattr(LAOStar, "solve", solve)
 
 
 @pytest.fixture

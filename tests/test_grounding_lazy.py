@@ -20,6 +20,9 @@ from coordinator.ssp.heuristics import INFINITY, HMax
 from tests.conftest import shared_path
 from tests.reference_vi import reference_values
 
+BUDGET_S = 60.0
+"""Seconds any one solve here may take (each takes far less): a solver that loops fails."""
+
 RECTANGLE = "ippc2008/rectangle-tireworld"
 
 # Effect-only parameters: ``jump``'s ``?to``, ``scatter``'s ``?k`` and ``?d`` (in a forall body), and
@@ -152,12 +155,13 @@ def test_rectangle_tireworld_lazy_grounding_matches_eager_and_value_iteration(pr
     assert [f.schema.action.name for f in lazy.actions.families][:1] == ["ghostteleport"]
     states = assert_same_task(lazy, eager)
     assert_same_hmax(lazy, eager, states)
-    result = solve(lazy)
+    result = solve(lazy, max_time=BUDGET_S)
     probability, cost = reference_values(lazy)
     assert result.goal_probability == pytest.approx(probability, abs=1e-6)
     assert result.expected_cost == pytest.approx(cost, rel=1e-6, abs=1e-6)
     assert (result.goal_probability, result.expected_cost) == pytest.approx(
-        (solve(eager).goal_probability, solve(eager).expected_cost))
+        (solve(eager, max_time=BUDGET_S).goal_probability,
+         solve(eager, max_time=BUDGET_S).expected_cost))
 
 
 def _rectangle_p15() -> GroundTask:
@@ -185,7 +189,7 @@ def test_rectangle_tireworld_p15_solves_by_dying_and_teleporting():
     actions at least, so that is optimal."""
     task = _rectangle_p15()
     assert HMax(task)(task.init) == 2.0
-    result = solve(task)
+    result = solve(task, max_time=BUDGET_S)
     assert (result.goal_probability, result.expected_cost) == pytest.approx((1.0, 2.0))
 
 

@@ -13,11 +13,14 @@ from coordinator.ssp import solve
 from domains.examples import DELICATE_CANS
 from tests.conftest import shared_path
 
+BUDGET_S = 60.0
+"""Seconds any one solve here may take (each takes far less): a solver that loops fails."""
+
 
 @pytest.fixture(scope="module")
 def cans():
     task = ground(load([DELICATE_CANS]))
-    return task, solve(task)
+    return task, solve(task, max_time=BUDGET_S)
 
 
 def test_unrolled_tree_has_the_policy_goal_probability(cans):
@@ -45,7 +48,7 @@ def test_equal_nodes_are_shared_so_the_dag_stays_small():
     """Triangle-tireworld p02: many paths meet in the same (state, depth) nodes."""
     folder = shared_path("ppddl", "ippc2008", "triangle-tireworld")
     task = ground(load([folder / "domain.pddl", folder / "p02.pddl"]))
-    result = solve(task)
+    result = solve(task, max_time=BUDGET_S)
     tree = unroll(task, result.action_for, task.init, max_depth=40)
     path_nodes = sum(len(p.nodes) for p in tree.paths())
     assert len(tree.nodes) < path_nodes / 5
@@ -54,7 +57,7 @@ def test_equal_nodes_are_shared_so_the_dag_stays_small():
 
 def test_horizon_policy_unrolls_with_steps_left(cans):
     task, _ = cans
-    result = solve(task, horizon=6)
+    result = solve(task, horizon=6, max_time=BUDGET_S)
     tree = unroll(task, result.action_for, task.init, max_depth=50, horizon=6)
     assert tree.leaf_probability(LeafKind.GOAL) == pytest.approx(result.goal_probability)
     assert max(len(p.nodes) for p in tree.paths()) <= 7

@@ -35,6 +35,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 CASES = Path(__file__).resolve().parent / "ssp_cases"
 TIMEOUT_S = 60  # every case here solves in well under a second
+SOLVE_BUDGET_S = 20  # the solver's own budget: a solver that loops fails before the process
+# timeout, with its own message
 ABS = 1e-6
 REQUIRED_KEYS = ("goal_probability", "expected_cost", "states_expanded", "time_s", "policy_size")
 
@@ -58,7 +60,7 @@ def solve(*files: str, horizon: int | None = None) -> dict:
         assert Path(f).is_file(), f"missing fixture {f}"
     if horizon is not None:
         args += ["--horizon", horizon]
-    args.append("--json")
+    args += ["--time-limit", SOLVE_BUDGET_S, "--json"]
     proc = run_cli(*args)
     assert proc.returncode == 0, (
         f"exit code {proc.returncode}\nstdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"

@@ -15,13 +15,15 @@ from domains.examples import DELICATE_CANS
 from tests.conftest import shared_path
 from tests.reference_vi import reference_values
 
+BUDGET_S = 60.0
+"""Seconds any one solve here may take (each takes well under one): a solver that loops fails."""
 TRIANGLE = [("p01", 1.0, 6.25), ("p02", 1.0, 11.859375), ("p03", 1.0, 19.217773)]
 
 
 @pytest.mark.parametrize("problem, probability, cost", TRIANGLE)
 def test_triangle_tireworld_matches_published_values(problem, probability, cost):
     folder = shared_path("ppddl", "ippc2008", "triangle-tireworld")
-    result = solve(ground(load([folder / "domain.pddl", folder / f"{problem}.pddl"])))
+    result = solve(ground(load([folder / "domain.pddl", folder / f"{problem}.pddl"])), max_time=BUDGET_S)
     assert result.goal_probability == pytest.approx(probability, abs=1e-6)
     assert result.expected_cost == pytest.approx(cost, abs=1e-6)
 
@@ -44,7 +46,7 @@ def test_solver_agrees_with_value_iteration_on_ippc_problems(folder, problem):
     if folder != "ippc2006/pitchcatch" and (root / "domain.pddl").exists():
         files.insert(0, root / "domain.pddl")  # pitchcatch problems carry their own domain
     task = ground(load(files))
-    result = solve(task)
+    result = solve(task, max_time=BUDGET_S)
     probability, cost = reference_values(task)
     assert result.goal_probability == pytest.approx(probability, abs=1e-6)
     assert result.expected_cost == pytest.approx(cost, rel=1e-6, abs=1e-6)
@@ -55,7 +57,7 @@ def test_solver_agrees_with_value_iteration_on_ippc_problems(folder, problem):
 @pytest.mark.parametrize("problem, probability, cost", [("p01", 0.9, 9.2), ("p02", 0.36, 6.08)])
 def test_exploding_blocksworld_with_its_traps(problem, probability, cost):
     root = shared_path("ppddl", "ippc2008", "ex-blocksworld")
-    result = solve(ground(load([root / "domain.pddl", root / f"{problem}.pddl"])))
+    result = solve(ground(load([root / "domain.pddl", root / f"{problem}.pddl"])), max_time=BUDGET_S)
     assert result.goal_probability == pytest.approx(probability, abs=1e-6)
     assert result.expected_cost == pytest.approx(cost, abs=1e-6)
 
@@ -63,7 +65,7 @@ def test_exploding_blocksworld_with_its_traps(problem, probability, cost):
 def test_policy_attains_its_values_in_simulation():
     """Executing the policy reaches the goal as often, and costs as much, as the solver says."""
     task = ground(load([DELICATE_CANS]))
-    result = solve(task)
+    result = solve(task, max_time=BUDGET_S)
     rng = random.Random(7)
     runs, goals, total = 4000, 0, 0.0
     for _ in range(runs):
@@ -82,13 +84,13 @@ def test_solves_from_a_mid_tree_state_with_failure_facts_and_reuses_its_tables()
     """The coordinator adds facts such as (obstructs c1 t) and replans from that state."""
     task = ground(load([DELICATE_CANS]), open_predicates=["obstructs"])
     solver = LAOStar(task)
-    first = solver.solve(task.init)
+    first = solver.solve(task.init, max_time=BUDGET_S)
     assert (first.goal_probability, first.expected_cost) == pytest.approx((0.7, 5.0))
     blocked = task.with_facts(task.init, ["(obstructs c1 t)", "(obstructs c3 c1)"])
-    replanned = solver.solve(blocked)
+    replanned = solver.solve(blocked, max_time=BUDGET_S)
     assert (replanned.goal_probability, replanned.expected_cost) == pytest.approx((0.7, 9.0))
     assert replanned.goal_probability == pytest.approx(reference_values(task, blocked)[0])
-    again = solver.solve(blocked)
+    again = solver.solve(blocked, max_time=BUDGET_S)
     assert again.states_expanded == 0 and again.expected_cost == replanned.expected_cost
 
 
@@ -100,7 +102,7 @@ def test_facts_of_a_closed_predicate_are_refused_with_their_name():
 
 def test_horizon_probability_grows_with_the_horizon():
     task = ground(load([DELICATE_CANS]))
-    values = [solve(task, horizon=h).goal_probability for h in range(0, 8)]
+    values = [solve(task, horizon=h, max_time=BUDGET_S).goal_probability for h in range(0, 8)]
     assert values == sorted(values)
     assert values[4] == 0.0 and values[5] == pytest.approx(0.7)  # five actions at least
 

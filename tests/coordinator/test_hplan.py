@@ -1,5 +1,7 @@
 """The coordinator's loop on toy problems with scripted refiners: p/c order, leases under
-concurrency, monotone coverage, DAG sharing, replanning after a failure, exploration."""
+concurrency, monotone coverage, DAG sharing, replanning after a failure, exploration (lazy
+against eager replanning, and the order among several frontier nodes:
+``test_frontier_order.py``)."""
 
 from __future__ import annotations
 
@@ -64,12 +66,6 @@ def test_replans_after_a_failure_with_facts():
     assert edge.facts == ("(blocked r1)",) and edge.depth == 0 and edge.parent == 0
     actions = [n.edge.concretization.action.name for n in solve.dag.nodes if n.edge is not None]
     assert actions == ["(move s m r2)", "(move m g r3)"]
-
-
-def test_lazy_abstraction_also_replans():
-    blocked = lambda a, n: ("(blocked r1)",) if a.args[-1:] == ("r1",) else None
-    solve, _ = run(ROUTES, FakeDispatcher(fail=blocked), abstraction="lazy")
-    assert solve.status == "solved" and solve.stats.replans == 1
 
 
 def test_exploration_reaches_a_solution_the_first_policy_cannot():

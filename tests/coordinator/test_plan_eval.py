@@ -38,7 +38,7 @@ def trees(depth: int = 4) -> st.SearchStrategy[Tree]:
 
 def evaluator(tree: Tree, model) -> tuple[PlanEvaluator, AbstractModel]:
     m = AbstractModel(tree_instance(tree))
-    return PlanEvaluator(m, m.solve(m.init, None), model), m
+    return PlanEvaluator(m, m.solve(m.init, None, max_time=60.0), model), m
 
 
 def path_ratio(m: AbstractModel, path, model) -> float:
