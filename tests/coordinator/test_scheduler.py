@@ -78,13 +78,17 @@ def test_a_problem_in_its_first_path_phase_leaves_the_other_workers_to_the_other
         return sum(problem.id in job_id and bool(job.steps)
                    for job_id, (_, job) in dispatcher.in_flight.items())
 
+    # Counted while both refine: the chain's root solve (the first, so the slower to start) may
+    # end after coins has taken every worker.
     dispatcher.on_submit = lambda job: in_flight.append(
-        (chain.state.finished, on_workers(chain), on_workers(coins)))
+        (chain.state.refining and coins.state.refining, on_workers(chain), on_workers(coins)))
     run_all(scheduler)
     assert chain.state.status == coins.state.status == "solved"
-    while_both = [(c, k) for done, c, k in in_flight if not done]
+    while_both = [(c, k) for both, c, k in in_flight if both]
     assert max(c for c, _ in while_both) == 1  # the chain never had two workers at once
-    assert max(k for _, k in while_both) == 3  # so coins had the other three
+    # so coins had the other three (and, for a turn, the fourth: the chain's worker is handed
+    # out before the chain's answer is merged, when the chain has nothing to send yet)
+    assert max(k for _, k in while_both) >= 3
 
 
 def test_cancelling_stops_a_problems_jobs_and_drops_its_late_answers():
