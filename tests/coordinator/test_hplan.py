@@ -5,6 +5,7 @@ against eager replanning, and the order among several frontier nodes:
 
 from __future__ import annotations
 
+import logging
 import math
 
 import pytest
@@ -12,6 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from common.policy_file import policy_from_plain, policy_to_plain
+from common.refinement import RefinementFailure
 from coordinator.policy_export import policy_file
 from tests.coordinator.toy import FakeDispatcher, instance, run, submit
 
@@ -261,11 +263,27 @@ def _another_action(result):
     _another_action,
     lambda r: _replace(r, concretizations=r.concretizations[:-1]),
     lambda r: _replace(r, status="failed", concretizations=()),
+    lambda r: _replace(r, status="failed", concretizations=r.concretizations[:1],
+                       failure=RefinementFailure(0, (), "the depth of no prefix")),
+    lambda r: _replace(r, concretizations=r.concretizations + r.concretizations[-1:]),
 ], ids=["another-attempt", "missing-outcome", "another-action", "refined-but-short",
-        "failed-without-reason"])
-def test_an_unusable_worker_answer_costs_one_try_not_the_solve(corrupt):
+        "failed-without-reason", "failure-depth-off", "too-many"])
+def test_an_unusable_worker_answer_costs_one_try_not_the_solve(corrupt, request, caplog):
     dispatcher = FakeDispatcher(corrupt=corrupt)
-    solve, snaps = run(TOSS, dispatcher)
+    with caplog.at_level(logging.WARNING, logger="coordinator.solve_state"):
+        solve, snaps = run(TOSS, dispatcher)
     assert dispatcher.corrupt is None  # the bad answer was sent
     assert solve.status == "solved" and snaps[-1].coverage == pytest.approx(1.0)
     assert not solve.leases
+    unusable = [r for r in caplog.records if "unusable answer" in r.getMessage()]
+    case = request.node.callspec.id
+    if case == "another-attempt":
+        assert solve.stats.stale_results == 1 and not unusable
+    elif case == "failed-without-reason":  # a well-formed failure that teaches nothing
+        assert not unusable and solve.stats.jobs_failed == 1
+    else:
+        # Refused whole: nothing of it merged, one failed try counted.
+        assert len(unusable) == 1 and solve.stats.stale_results == 0
+        assert solve.stats.jobs_failed == 1
+    # toss, then crawl from h and move from t: each refined once, by answers that were usable.
+    assert solve.stats.refined_actions == solve.dag.refined_edges() == 3
