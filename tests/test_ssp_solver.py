@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import random
 
 import pytest
@@ -212,3 +213,29 @@ def test_values_beyond_a_collapsed_trap_keep_being_backed_up(write_pddl):
     assert (probability, cost) == (pytest.approx(0.7), pytest.approx(4.1))
     assert result.goal_probability == pytest.approx(probability, abs=1e-6)
     assert result.expected_cost == pytest.approx(cost, rel=1e-6)
+
+
+UNREACHABLE = """
+(define (domain lamp)
+  (:requirements :strips)
+  (:predicates (on) (lit) (wired))
+  (:action switch :parameters () :precondition (wired) :effect (lit))
+  (:action plug :parameters () :precondition (not (on)) :effect (on)))
+(define (problem dark) (:domain lamp) (:init) (:goal (lit)))
+"""
+"""``lit`` needs ``wired``, which no action makes true: out of reach even with deletes
+relaxed, so every h-max estimate is infinite and the goal probability 0."""
+
+
+def test_a_goal_out_of_reach_even_relaxed_has_infinite_h_max_and_probability_zero(write_pddl):
+    from coordinator.ssp.heuristics import HMax
+
+    task = ground(load([write_pddl("lamp.pddl", UNREACHABLE)]))
+    h = HMax(task)
+    assert h.steps(task.init) == math.inf and h(task.init) == math.inf
+    result = solve(task, max_time=BUDGET_S)
+    assert result.goal_probability == 0.0 and result.states_expanded <= 1
+    # The lamp plugged in instead: one action away, at unit cost.
+    plugged = ground(load([write_pddl("on.pddl", UNREACHABLE.replace("(:goal (lit))",
+                                                                       "(:goal (on))"))]))
+    assert HMax(plugged).steps(plugged.init) == 1.0 == HMax(plugged)(plugged.init)
