@@ -183,7 +183,9 @@ def test_a_worker_speaking_another_protocol_is_never_given_a_job(cluster, impost
         assert fallback in cluster.worker_ids
         events.done("proto-4")
         assert impostor.jobs == []
-        assert _info(cluster, "future-worker").state == "idle"  # idle, yet never chosen
+        info = _info(cluster, "future-worker")
+        assert info.state == "idle"  # idle, yet never chosen
+        assert (info.jobs_done, info.busy_s, info.job_id) == (0, 0.0, None)  # it never worked
     finally:
         impostor.leave()
         events.wait_for(lambda e: e == WorkerLeft("future-worker"), 10.0)
