@@ -124,3 +124,21 @@ def test_expected_cost_of_probabilistic_costs(write_pddl):
     transition = task.transition(0, task.init)
     assert task.uses_costs
     assert transition.cost == pytest.approx(1 + 0.25 * 4)
+
+
+def test_a_conditional_effect_is_recomputed_for_states_that_differ_in_its_condition(write_pddl):
+    """Outcomes are cached per the atoms the effect's conditions read, disjunctions included:
+    after asking in a state where ``(and (a) (or (b) (c)))`` holds, a state where it does not
+    must get its own answer (by hand: where it holds, ``(a)`` is cleared; with ``(a)`` alone
+    nothing happens; the second part only makes ``(b)`` a fluent)."""
+    effect = "(and (when (and (a) (or (b) (c))) (not (a))) (when (not (a)) (b)))"
+    task = ground(load([write_pddl("forms.pddl", DOMAIN.format(effect=effect, init="(a) (b)"))]))
+    (action,) = [a.index for a in task.actions if a.schema == "act"]
+
+    def after(atoms: list[str]) -> set[frozenset[str]]:
+        state = task.state_from_atoms(atoms)
+        return {frozenset(task.atoms_of(n)) for _, n in task.transition(action, state).successors}
+
+    assert after(["(a)", "(b)"]) == {frozenset({"(b)"})}
+    assert after(["(a)"]) == {frozenset({"(a)"})}
+    assert after(["(a)", "(c)"]) == {frozenset({"(c)"})}
