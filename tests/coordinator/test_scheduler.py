@@ -244,3 +244,13 @@ def test_an_answer_the_pool_calls_stale_is_not_merged_even_for_the_job_in_flight
     run_all(scheduler)
     assert solve.status == "solved" and solve.stats.jobs_done >= 1
     assert solve.stats.stale_results == 1
+
+
+def test_a_cancelled_command_does_not_hold_up_the_ones_behind_it():
+    scheduler = Scheduler(FakeDispatcher(workers_count=1))
+    dropped = scheduler.call_soon(lambda: "never")
+    kept = scheduler.call_soon(lambda: "ran")
+    assert dropped.cancel()
+    scheduler.advance()  # one turn runs every command queued before it
+    assert kept.done() and kept.result() == "ran"
+    assert dropped.cancelled()
