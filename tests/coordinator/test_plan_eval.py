@@ -98,3 +98,11 @@ def test_unknown_cost_model_is_named():
 def test_tree_enumeration_counts_every_leaf():
     assert sum(1 for _ in paths(SPLIT)) == 2
     assert goal_probability(SPLIT) == pytest.approx(1.0)
+
+
+def test_a_node_out_of_steps_or_depth_is_a_cutoff_leaf_not_a_frontier():
+    ev, m = evaluator(SPLIT, SUM)
+    assert ev.leaf_kind(m.init, None, 5) is None  # the plan acts at the root
+    assert ev.leaf_kind(m.init, 0, 5) == "cutoff"  # no steps left
+    assert ev.leaf_kind(m.init, None, 0) == "cutoff"  # the depth limit
+    assert ev.evaluate(m.init, 0, 5).goal_probability == 0.0
