@@ -10,7 +10,8 @@ from the file alone (:mod:`workers.replay`, not the refiners' code) and checks:
 - **collision-freedom at fine resolution**: every straight motion between waypoints is replayed in
   steps of at most :data:`MAX_JOINT_STEP` (0.01 rad per joint and yaw; :data:`MAX_TRANSLATION_STEP`
   per base translation coordinate) and every state checked, the held object included;
-- **attachments**: the held object moves with the gripper (it is placed at ``ee * grasp`` at every
+- **attachments**: states hold and place movable bodies of the scene only; the held object
+  moves with the gripper (it is placed at ``ee * grasp`` at every
   state); a grasp between segments finds the object where the gripper is
   (:data:`ATTACH_POSITION_TOL`, :data:`ATTACH_ANGLE_TOL`); a release leaves it there; every child
   state's held object and free object poses agree with the replay, except for **revealed**
