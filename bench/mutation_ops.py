@@ -108,6 +108,8 @@ def _sites(tree: ast.AST) -> Iterator[tuple[ast.AST, str, str, ast.AST | None]]:
         node, parent = stack.pop()
         if isinstance(node, ast.Assert) or _is_log_call(node) or _is_type_union(node):
             continue
+        if isinstance(node, ast.Expr) and _is_log_call(node.value):
+            continue
         if (isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant)
                 and isinstance(node.value.value, str)):
             continue
