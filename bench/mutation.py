@@ -27,6 +27,7 @@ import json
 import os
 import random
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -143,6 +144,27 @@ def _make_copy(base: Path, index: int) -> Path:
     return copy
 
 
+def _run_group(cmd: list[str], cwd: Path, env: dict, timeout: float
+               ) -> subprocess.CompletedProcess:
+    """Run ``cmd`` in its own process group, and kill the whole group when it ends or times
+    out: a mutant may leave a test's servers and workers running."""
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        # Files, not pipes: a leftover process holding a pipe would keep it from ending.
+        proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=out, stderr=err, text=True,
+                                start_new_session=True)
+        try:
+            proc.wait(timeout=timeout)
+        finally:
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            proc.wait()
+        out.seek(0)
+        err.seek(0)
+        return subprocess.CompletedProcess(cmd, proc.returncode, out.read(), err.read())
+
+
 def _pytest(copy: Path, tests: list[str], timeout: float) -> tuple[str, float, str]:
     """Run ``tests`` in ``copy``: ``(outcome, seconds, last line)``."""
     existing = [t for t in tests if (copy / t).exists()]
@@ -151,8 +173,7 @@ def _pytest(copy: Path, tests: list[str], timeout: float) -> tuple[str, float, s
     env = {**os.environ, "CI": "true", "PYTHONDONTWRITEBYTECODE": "1"}
     start = time.perf_counter()
     try:
-        done = subprocess.run(cmd, cwd=copy, env=env, capture_output=True, text=True,
-                              timeout=timeout, start_new_session=True)
+        done = _run_group(cmd, copy, env, timeout)
     except subprocess.TimeoutExpired:
         return "timeout", time.perf_counter() - start, f"over {timeout:.0f} s"
     elapsed = time.perf_counter() - start
@@ -181,8 +202,7 @@ def _covering_tests(copy: Path, modules: list[str], timeout: float) -> dict[str,
                *[f"--cov={p}" for p in packages], "--cov-context=test", "--cov-report=",
                *[t for t in tests if (copy / t).exists()]]
         env = {**os.environ, "CI": "true", "COVERAGE_FILE": str(data_file)}
-        done = subprocess.run(cmd, cwd=copy, env=env, capture_output=True, text=True,
-                              timeout=timeout, start_new_session=True)
+        done = _run_group(cmd, copy, env, timeout)
         if done.returncode != 0:
             raise SystemExit(f"the clean tests of {', '.join(members)} do not pass under "
                              f"coverage: {done.stdout[-500:]}")
