@@ -126,9 +126,17 @@ def test_ctrl_c_cancels_prints_the_summary_so_far_writes_the_policy_and_exits_13
          "--time-limit", "120", "--json", "--out", str(out)], stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True, env=ENV)
     try:
-        time.sleep(4.0)  # workers up, refinement under way
+        # Refinement under way: the progress says a path is covered (stderr, a line each).
+        seen = []
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            line = solve.stderr.readline()
+            seen.append(line)
+            if not line or (" paths " in line and not line.split(" paths ")[1].startswith("0/")):
+                break
         solve.send_signal(signal.SIGINT)
-        stdout, stderr = solve.communicate(timeout=60)
+        stdout, rest = solve.communicate(timeout=60)
+        stderr = "".join(seen) + rest
     finally:
         if solve.poll() is None:  # SIGINT ignored: do not leave it running
             solve.kill()
