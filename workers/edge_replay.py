@@ -85,6 +85,8 @@ class EdgeReplay:
         self.deadline = deadline
         self.spec = world.scene.robot
         self.wrapped = tuple(wrapped)
+        self.movable = frozenset(world.scene.movable_names)
+        self.bodies = frozenset(b.name for b in world.scene.bodies)
 
     def run(self, state: ConcreteState, edge: PolicyEdge, children: dict[int, PolicyNode]
             ) -> list[str]:
@@ -94,7 +96,6 @@ class EdgeReplay:
             return [f"the node's state: {e}" for e in unknown]
         world.load_state(state)
         free = dict(state.objects)
-        movable = set(world.scene.movable_names)
         for body in world.scene.bodies:
             if body.movable and body.name not in free and (
                 state.held is None or state.held.name != body.name
@@ -113,7 +114,7 @@ class EdgeReplay:
                 return [f"{where} starts {gap:.4g} away from {before} (a gap in the trajectory)"]
             world.set_config(first)
             if not _same_held(held, segment.held):
-                error = self._attachment(held, segment.held, free, movable, where)
+                error = self._attachment(held, segment.held, free, where)
                 if error:
                     return [error]
             held = segment.held
@@ -175,7 +176,7 @@ class EdgeReplay:
             q_prev = segment.path[-1]
         return None
 
-    def _attachment(self, held, new, free, movable, where) -> str | None:
+    def _attachment(self, held, new, free, where) -> str | None:
         world = self.world
         if held is not None and new is not None:
             return (f"{where} holds {new.name} with another grasp than the previous segment's "
@@ -185,7 +186,7 @@ class EdgeReplay:
             world.place(held.name, free[held.name])
             return None
         assert new is not None
-        if new.name not in movable:
+        if new.name not in self.movable:
             return f"{where} holds {new.name}, which is not a movable body of the scene"
         if new.name not in free:
             return f"{where} grasps {new.name}, which is not free"
@@ -220,18 +221,15 @@ class EdgeReplay:
     def _body_errors(self, state: ConcreteState) -> list[str]:
         """Why ``state`` names bodies it cannot: a held or free-standing object that is not a
         movable body of the scene (a fixed one, or none at all)."""
-        scene = self.world.scene
-        movable, names = set(scene.movable_names), {b.name for b in scene.bodies}
-
         def why(name: str) -> str:
-            return ("not a movable body of the scene" if name in names
+            return ("not a movable body of the scene" if name in self.bodies
                     else "not a body of the scene")
 
         errors = []
-        if state.held is not None and state.held.name not in movable:
+        if state.held is not None and state.held.name not in self.movable:
             errors.append(f"it holds {state.held.name}, which is {why(state.held.name)}")
         errors += [f"it gives a free pose to {name}, which is {why(name)}"
-                   for name, _ in state.objects if name not in movable]
+                   for name, _ in state.objects if name not in self.movable]
         return errors
 
     def _child(self, child: ConcreteState, q_end, held, free, hidden) -> list[str]:

@@ -5,38 +5,30 @@ from __future__ import annotations
 import random
 from collections.abc import Iterator, Sequence
 
-import pybullet as p
 import pytest
 
+from tests.workers.worlds import world_of
 from workers.collision import CollisionChecker
 from workers.scenes import box_world, cluttered_table, mobile_table
-from workers.world import World, build_world, connect
-
-
-def _world(scene) -> Iterator[World]:
-    client = connect()
-    try:
-        yield build_world(scene, client)
-    finally:
-        p.disconnect(client)
+from workers.world import World
 
 
 @pytest.fixture(scope="module")
 def table_world() -> Iterator[World]:
     """The benchmark scene: fixed Panda, table, divider, 20 boxes (seed 0)."""
-    yield from _world(cluttered_table(0))
+    yield from world_of(cluttered_table(0))
 
 
 @pytest.fixture(scope="module")
 def mobile_world() -> Iterator[World]:
     """A Panda on a mobile base next to the table."""
-    yield from _world(mobile_table(0))
+    yield from world_of(mobile_table(0))
 
 
 @pytest.fixture(scope="module")
 def uav_world() -> Iterator[World]:
     """The UAV box world: a wall with a window and pillars."""
-    yield from _world(box_world(0))
+    yield from world_of(box_world(0))
 
 
 def _sample_free(checker: CollisionChecker, rng: random.Random) -> tuple[float, ...]:

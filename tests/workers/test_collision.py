@@ -10,6 +10,7 @@ import pybullet as p
 import pytest
 
 from common.concrete_state import HeldObject, Pose
+from tests.workers.worlds import world_of
 from workers.collision import PENETRATION_MARGIN, CollisionChecker
 from workers.ik import solve_ik
 from workers.world import BASE_LINK, attach, ee_pose, object_pose, set_config
@@ -262,16 +263,6 @@ FREE_SEPARATIONS = [0.05, 0.002, 0.0005, 0.0, -0.0005, -0.0008]
 COLLIDING_SEPARATIONS = [-0.0012, -0.002, -0.005]
 
 
-def _literal_world(scene):
-    from workers.world import build_world, connect
-
-    client = connect()
-    try:
-        yield build_world(scene, client)
-    finally:
-        p.disconnect(client)
-
-
 @pytest.fixture(scope="module")
 def cube_and_wall():
     """A flying 20 cm cube robot (half extent 0.1) and a wall whose near face is at x = 0.9 (a
@@ -283,7 +274,7 @@ def cube_and_wall():
     cube = RobotSpec(name="cube", kind="flying", base_pose=Pose((0.0, 0.0, 1.0)),
                      shape=Box((0.1, 0.1, 0.1)), self_collision=False,
                      base_limits=((-5.0, 5.0), (-5.0, 5.0), (0.1, 3.0), (-math.pi, math.pi)))
-    yield from _literal_world(Scene((wall,), cube))
+    yield from world_of(Scene((wall,), cube))
 
 
 @pytest.fixture(scope="module")
@@ -295,7 +286,7 @@ def platform_and_block():
     from common.scene import Body, Box, Scene, panda_robot
 
     block = Body("block", Box((0.1, 0.1, 0.05)), Pose((1.0, 0.0, 0.05)))
-    yield from _literal_world(Scene((block,), panda_robot(Pose((0.0, 0.0, 0.3)), mobile=True)))
+    yield from world_of(Scene((block,), panda_robot(Pose((0.0, 0.0, 0.3)), mobile=True)))
 
 
 @pytest.fixture(scope="module")
@@ -306,7 +297,7 @@ def held_cube_and_block():
 
     block = Body("block", Box((0.05, 0.05, 0.05)), Pose((0.6, 0.4, 0.2)))
     cube = Body("cube", Box((0.02, 0.02, 0.02)), Pose((0.0, 0.6, 0.02)), movable=True)
-    yield from _literal_world(Scene((block, cube), panda_robot()))
+    yield from world_of(Scene((block, cube), panda_robot()))
 
 
 def _cube_check(world, separation):

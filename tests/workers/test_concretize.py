@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import itertools
-import time
 
 import pytest
 
 import workers.concretize as concretize_module
+from tests.workers.fake_clock import FakeClock
 from workers.concretize import Concretization, Failure, concretize, from_candidates
 
 
@@ -91,24 +91,10 @@ def test_samples_per_action_bounds_an_infinite_generator():
     assert result.samples_per_depth == (4, 16)
 
 
-class _FakeClock:
-    """Stands in for the ``time`` module of ``workers.concretize``: ``perf_counter`` is what the
-    test says, so a deadline is a number of candidates rather than a race with the machine."""
-
-    def __init__(self) -> None:
-        self.now = 0.0
-
-    def perf_counter(self) -> float:
-        return self.now
-
-    def __getattr__(self, name):
-        return getattr(time, name)
-
-
 def test_deadline_stops_the_search_after_the_candidates_its_budget_pays_for(monkeypatch):
     """Each candidate of ``slow`` costs 1 s of the clock: a 20 s budget draws exactly 20 of them
     (and the one of ``a``), then the search reports ``timeout`` though 10**6 were allowed."""
-    clock = _FakeClock()
+    clock = FakeClock()
     monkeypatch.setattr(concretize_module, "time", clock)
 
     def slow(state, deadline):

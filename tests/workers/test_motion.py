@@ -5,11 +5,11 @@ from __future__ import annotations
 import math
 import random
 import threading
-import time
 
 import pytest
 
 from common.concrete_state import HeldObject, Pose
+from tests.workers.fake_clock import FakeClock
 from workers import motion
 from workers.collision import CollisionChecker
 from workers.motion import (
@@ -128,30 +128,11 @@ states each (the default range is about 0.28, the resolution 0.05). Measured: at
 over 20 seeds."""
 
 
-class _CheckClock:
-    """Stands in for the ``time`` module of ``workers.motion``: ``perf_counter`` moves only when
-    ``tick`` is called (once per validity check), so a budget in seconds becomes a number of
-    checks and the test does not depend on the machine's speed."""
-
-    def __init__(self, seconds_per_check: float) -> None:
-        self.now = 0.0
-        self.step = seconds_per_check
-
-    def tick(self) -> None:
-        self.now += self.step
-
-    def perf_counter(self) -> float:
-        return self.now
-
-    def __getattr__(self, name):
-        return getattr(time, name)
-
-
 def test_an_impossible_query_times_out_once_its_budget_is_spent(monkeypatch):
     """A 0.3 s budget at 1 ms per check is 300 checks: the planner uses them, then stops within
     one iteration and reports ``timeout`` (a planner that ignored ``max_time`` would go on to
     the hang guard: at 30 s of check time ``cancel`` is set and the status is ``cancelled``)."""
-    clock = _CheckClock(0.001)
+    clock = FakeClock(0.001)
     monkeypatch.setattr(motion, "time", clock)
     wall, hang_guard = _wall_2d(False), threading.Event()
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -43,6 +42,7 @@ from common.refinement import (
     probabilities_sum_to_one,
 )
 from common.scene import Scene, panda_robot
+from tests.workers.fake_clock import FakeClock
 from workers.concretize import Failure
 from workers.refine_path import JobError, refine_path
 from workers.refiner import ActionRefiner, RefinerContractError, concretization, step_seed
@@ -156,24 +156,10 @@ def test_failure_reports_depth_facts_and_the_prefix():
     assert result.samples_per_depth == (2, 6, 0)
 
 
-class _FakeClock:
-    """Stands in for the ``time`` module of the refinement modules: ``perf_counter`` moves only
-    when the test moves it, so a time budget is a number of candidates."""
-
-    def __init__(self) -> None:
-        self.now = 0.0
-
-    def perf_counter(self) -> float:
-        return self.now
-
-    def __getattr__(self, name):
-        return getattr(time, name)
-
-
 def test_time_budget_gives_a_timeout_result_after_the_candidates_it_pays_for(monkeypatch):
     """A refiner that never runs out, each candidate costing 1/16 s: a 1 s job budget draws 16
     candidates (not the 10**9 allowed), and the result says ``timeout`` with a failure."""
-    clock = _FakeClock()
+    clock = FakeClock()
     for module in (concretize_module, refine_path_module, refiner_module):
         monkeypatch.setattr(module, "time", clock)
 
