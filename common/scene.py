@@ -432,6 +432,18 @@ def robot_from_plain(d: Mapping) -> RobotSpec:
 
 PANDA_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 PANDA_HOME = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
+PANDA_JOINT_LIMITS: Limits = (
+    (-2.8973, 2.8973),
+    (-1.7628, 1.7628),
+    (-2.8973, 2.8973),
+    (-3.0718, -0.0698),
+    (-2.8973, 2.8973),
+    (-0.0175, 3.7525),
+    (-2.8973, 2.8973),
+)
+"""The real Franka Panda's joint ranges (rad, Franka's datasheet). ``pybullet_data``'s URDF
+allows more on every joint (e.g. joint 1 to ±2.9671, joint 4 up to 0, joint 6 from -0.0873), so
+trajectories planned within it could leave the real arm's range."""
 PANDA_GRIPPER_LINKS = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
 # Adjacent links (parent and child in the kinematic tree, with the massless panda_link8 collapsed so
 # that panda_link7 and panda_hand are adjacent). Measured on 2,000 random configurations: these are
@@ -478,6 +490,7 @@ def panda_robot(
         base_pose=base_pose,
         urdf=Urdf("franka_panda/panda.urdf"),
         active_joints=PANDA_JOINTS,
+        joint_limits=PANDA_JOINT_LIMITS,
         fixed_joint_values=(
             ("panda_finger_joint1", finger_width),
             ("panda_finger_joint2", finger_width),

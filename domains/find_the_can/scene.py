@@ -69,7 +69,10 @@ def drawer_body(drawer: str) -> str:
 class Layout:
     """The numbers of the scene (see the module docstring)."""
 
-    front_x: float = 0.68
+    front_x: float = 0.72
+    """Measured with the real Panda's joint limits: at 0.68 the lower drawer's last slide
+    waypoint (its lip 0.2 m nearer and 0.15 m up) was out of reach for about half the lip
+    grasps; at 0.72 and beyond every open refines on its first candidate (16 job seeds)."""
     center_y: float = 0.0
     shelf_z: float = 0.13
     """Top of the lower shelf (the plinth)."""
