@@ -35,7 +35,7 @@ from workers.refiner import RefinerFactory, RefinerLibrary
 
 log = logging.getLogger(__name__)
 
-BUILTIN_REFINERS: Mapping[str, str] = {"pick_place": "workers.pick_place:make_refiners"}
+BUILTIN_REFINERS: Mapping[str, str] = {"pick_place": "workers.manip.pick_place:make_refiners"}
 """Refiner libraries known without configuration: domain name -> ``module:factory``."""
 DEFAULT_CAPACITY = 8
 """Worlds a worker keeps loaded (a Panda world is a few MB): enough for the problems a service

@@ -10,9 +10,9 @@ lip grasp (:func:`lip_grasps`: the gripper pointing into the cabinet and 50 degr
 lip between the fingers), IK for the grasp, IK for the pre-grasp :data:`APPROACH_DISTANCE` back
 along the approach, a planned motion current -> pre-grasp, the straight approach; then the
 **slide**: the drawer held, the end effector moved straight along the drawer's axis (out of the
-cabinet by the drawer's ``pull`` to open, back in to the closed pose to close) in Cartesian steps
-of :data:`CARTESIAN_STEP`, each an IK solution seeded from the previous one (tight tolerances, no
-restarts, joint jumps capped), so the drawer stays on its straight line along its slot and never
+cabinet by the drawer's ``pull`` to open, back in to the closed pose to close) by the toolkit's
+Cartesian motion (:meth:`workers.manip.arm.Arm.cartesian`: IK waypoints seeded from the previous
+one, tight tolerances, no restarts, joint jumps capped), so the drawer stays on its straight line along its slot and never
 touches the cabinet; release the drawer where it is; a Cartesian retreat back along the approach.
 Trajectory: segment 1 (hand empty) current -> pre-grasp -> grasp, segment 2 (drawer held) the
 slide, segment 3 (hand empty) the retreat. Successors, all with the robot at the end of the
@@ -24,20 +24,19 @@ retreat and the drawer where it was released:
 - open ``empty`` (belief ``prior`` only): the can still hidden where it was;
 - close ``ok``: the drawer back in its slot.
 
-**pick(can, drawer)** — the pick generator of :mod:`workers.pick_place` (grasp families, IK, an
+**pick(can, drawer)** — the pick generator of :mod:`workers.manip.pick_place` (grasp families, IK, an
 OMPL approach, a straight lift), renamed to this domain's action and outcome ``ok``. Its
 ``(obstructs ...)`` failure facts are dropped: find-the-can has no open predicates (nothing in its
 abstract model can clear an obstruction), so failures carry reasons only.
 
 Every trajectory is checked at the validator's resolution
-(:data:`workers.pick_place.FINE_RESOLUTION`). Measured (seed-jittered layouts, 20 job seeds
+(:data:`workers.manip.arm.FINE_RESOLUTION`). Measured (seed-jittered layouts, 20 job seeds
 each): every job refined on its first try; about 0.03-0.08 s per open or close and 0.03-0.3 s
 per pick.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 import random
 from collections.abc import Iterator, Mapping, Sequence
@@ -46,7 +45,6 @@ from functools import partial
 from typing import Any
 
 import numpy as np
-import pybullet as p
 
 from common.concrete_state import ConcreteState, HeldObject, Pose
 from common.pick_place import PickPlaceParams, Region
@@ -54,14 +52,13 @@ from common.refinement import ActionConcretization, ActionRef, GroundOutcome, Se
 from common.scene import Box
 from domains.find_the_can import model
 from domains.find_the_can.scene import Layout, drawer_body, hidden_flag, revealed_can_pose
-from workers import pick_place
-from workers.collision import CollisionChecker, bodies_penetrated
+from workers.collision import bodies_penetrated
 from workers.concretize import Failure
-from workers.ik import IKResult, solve_ik
-from workers.motion import default_resolution, motion_is_valid, plan_motion
-from workers.pick_place import FINE_RESOLUTION, IK_ATTEMPTS, IK_TIME, quaternion_from_axes
+from workers.manip import pick_place
+from workers.manip.arm import Arm
+from workers.manip.poses import multiply, quaternion_from_axes, shifted
 from workers.refiner import ActionRefiner, Outcomes, RefineContext, concretization
-from workers.world import World, ee_pose, grasp_from_poses, set_config, set_state
+from workers.world import World, grasp_from_poses, set_state
 
 PULL_DIRECTION = (-1.0, 0.0, 0.0)
 """World direction in which drawers open (the cabinet faces the robot, which looks along +x)."""
@@ -77,15 +74,6 @@ LIP_DEPTH = (0.015, 0.025)
 """Range of the distance from the lip's front edge to the grasp point between the fingertips."""
 LIP_LATERAL = 0.06
 """Largest sideways offset of a lip grasp from the drawer's centre line (m)."""
-CARTESIAN_STEP = 0.02
-"""End-effector step (m) between two IK waypoints of a straight Cartesian motion."""
-CARTESIAN_POSITION_TOL = 2e-4
-"""IK position tolerance (m) at a Cartesian waypoint: the drawer follows the gripper exactly."""
-CARTESIAN_ORIENTATION_TOL = 2e-3
-"""IK orientation tolerance (rad) at a Cartesian waypoint."""
-MAX_CARTESIAN_JUMP = 0.3
-"""Largest joint change (rad) between the waypoints of a slide, where the drawer is held: more
-means the IK jumped branches and the drawer would leave the straight line in between."""
 MAX_RETREAT_JUMP = 1.0
 """The same for the retreat, with the hand empty: the joint motion between waypoints is checked
 for collisions anyway, so a wrist turning near a joint limit is allowed, within reason."""
@@ -148,87 +136,11 @@ def lip_grasps(drawer_pose: Pose, half: Sequence[float], rng: random.Random
 
 @dataclass(frozen=True, eq=False)
 class _Setting:
-    """One problem's world and layout, and the resolutions motions are checked at."""
+    """One problem's arm and layout, and the pick refiner of the manipulation toolkit."""
 
-    world: World
+    arm: Arm
     layout: Layout
-    resolution: tuple[float, ...]
-    fine: tuple[float, ...]
     pick: ActionRefiner
-
-    def vector(self, state: ConcreteState) -> tuple[float, ...]:
-        return self.world.scene.robot.vector_from_config(state.robot)
-
-    def config(self, q: Sequence[float]):
-        return self.world.scene.robot.config_from_vector(tuple(q))
-
-
-def _checker(setting: _Setting, state: ConcreteState) -> CollisionChecker:
-    """Load ``state`` and return a checker with its attachment in force."""
-    set_state(setting.world, state)
-    return CollisionChecker(setting.world, state.held)
-
-
-def _ik(setting: _Setting, target: Pose, checker: CollisionChecker, rng: random.Random,
-        ctx: RefineContext, start: Sequence[float], attempts: int = IK_ATTEMPTS) -> IKResult:
-    return solve_ik(setting.world, target, is_valid=checker.is_valid,
-                    max_time=min(IK_TIME, ctx.remaining()), seed=rng.randrange(2**31),
-                    start=start, max_attempts=attempts)
-
-
-def _shifted(pose: Pose, direction: Sequence[float], distance: float) -> Pose:
-    return Pose(tuple(c + distance * d for c, d in zip(pose.position, direction)),
-                pose.orientation)
-
-
-def cartesian_path(setting: _Setting, checker: CollisionChecker, q_start: Sequence[float],
-                   direction: Sequence[float], distance: float, rng: random.Random,
-                   ctx: RefineContext, max_jump: float = MAX_CARTESIAN_JUMP
-                   ) -> tuple[tuple[float, ...], ...] | str:
-    """Waypoints moving the end effector straight by ``distance`` along ``direction`` (world
-    frame, orientation kept) from ``q_start``, each valid for ``checker``, at most ``max_jump``
-    (rad, every joint) from the previous one and joined to it by a motion valid at the fine
-    resolution; or why there are none."""
-    set_config(setting.world, q_start)
-    start = ee_pose(setting.world)
-    steps = max(1, math.ceil(distance / CARTESIAN_STEP - 1e-9))
-    path = [tuple(q_start)]
-    for k in range(1, steps + 1):
-        if ctx.expired():
-            return "out of time"
-        target = _shifted(start, direction, distance * k / steps)
-        ik = solve_ik(setting.world, target, is_valid=checker.is_valid,
-                      max_time=min(IK_TIME, ctx.remaining()), seed=rng.randrange(2**31),
-                      start=path[-1], max_attempts=1, position_tol=CARTESIAN_POSITION_TOL,
-                      orientation_tol=CARTESIAN_ORIENTATION_TOL)
-        if not ik.solved:
-            return f"waypoint {k}/{steps} {ik.status}"
-        q = ik.config
-        if max(abs(a - b) for a, b in zip(q, path[-1])) > max_jump:
-            return f"waypoint {k}/{steps} jumps"
-        if not motion_is_valid(path[-1], q, checker.is_valid, setting.fine):
-            return f"waypoint {k}/{steps} reached through a collision"
-        path.append(q)
-    return tuple(path)
-
-
-def _fine_path_is_valid(setting: _Setting, path, checker: CollisionChecker) -> bool:
-    return checker.is_valid(path[0]) and all(
-        motion_is_valid(a, b, checker.is_valid, setting.fine) for a, b in itertools.pairwise(path)
-    )
-
-
-def _plan(setting: _Setting, q_from, q_to, checker: CollisionChecker, rng: random.Random,
-          ctx: RefineContext):
-    """A planned path valid at the fine resolution, or ``None``."""
-    budget = ctx.motion_budget()
-    if budget <= 0:
-        return None
-    plan = plan_motion(q_from, q_to, checker.is_valid, setting.world.robot.limits,
-                       max_time=budget, seed=rng.randrange(2**31), resolution=setting.resolution)
-    if not plan.solved or not _fine_path_is_valid(setting, plan.path, checker):
-        return None
-    return plan.path
 
 
 # -- open and close -------------------------------------------------------------------------------
@@ -250,40 +162,34 @@ def _try_slide(setting: _Setting, state: ConcreteState, body: str, grasp: LipGra
                ctx: RefineContext) -> _Slide | Failure:
     """Grasp drawer ``body``'s lip with ``grasp``, slide it straight by ``distance`` along
     ``direction``, release it, retreat (see the module docstring)."""
+    arm = setting.arm
     drawer_pose = state.object_pose(body)
-    q0 = setting.vector(state)
-    free = _checker(setting, state)
-    ik = _ik(setting, grasp.ee, free, rng, ctx, q0)
+    q0 = arm.vector(state)
+    free = arm.checker(state)
+    ik = arm.ik(grasp.ee, free, rng, ctx, q0)
     if not ik.solved:
         return Failure((), f"{grasp.family} lip grasp {ik.status}")
     q_grasp = ik.config
     back = tuple(-c for c in grasp.approach)
-    pre = _ik(setting, _shifted(grasp.ee, back, APPROACH_DISTANCE), free, rng, ctx, q_grasp,
-              attempts=2)
-    if not pre.solved or not motion_is_valid(pre.config, q_grasp, free.is_valid, setting.fine):
+    pre = arm.ik(shifted(grasp.ee, back, APPROACH_DISTANCE), free, rng, ctx, q_grasp, attempts=2)
+    if not pre.solved or not arm.straight(pre.config, q_grasp, free):
         return Failure((), f"{grasp.family} approach to the lip blocked or unreachable")
     q_pre = pre.config
-    path = _plan(setting, q0, q_pre, free, rng, ctx)
+    path = arm.plan(q0, q_pre, free, rng, ctx)
     if path is None:
         return Failure((), "no motion to the lip's pre-grasp")
     # The grasp as it is: the drawer's pose in the end effector's frame at the grasp.
-    set_config(setting.world, q_grasp)
-    held = HeldObject(body, grasp_from_poses(ee_pose(setting.world), drawer_pose))
+    held = HeldObject(body, grasp_from_poses(arm.ee_at(q_grasp), drawer_pose))
     others = tuple((n, pose) for n, pose in state.objects if n != body)
-    holding = ConcreteState(setting.config(q_grasp), others, held, state.flags)
-    slide = cartesian_path(setting, _checker(setting, holding), q_grasp, direction, distance,
-                           rng, ctx)
+    holding = ConcreteState(arm.config(q_grasp), others, held, state.flags)
+    slide = arm.cartesian(arm.checker(holding), q_grasp, direction, distance, rng, ctx)
     if isinstance(slide, str):
         return Failure((), f"cannot slide {body} straight ({slide})")
     q_out = slide[-1]
-    set_config(setting.world, q_out)
-    ee = ee_pose(setting.world)
-    position, orientation = p.multiplyTransforms(
-        ee.position, ee.orientation, held.grasp.position, held.grasp.orientation)
-    released = Pose(position, orientation)
-    after = ConcreteState(setting.config(q_out), others + ((body, released),), None, state.flags)
-    retreat = cartesian_path(setting, _checker(setting, after), q_out, back, APPROACH_DISTANCE,
-                             rng, ctx, max_jump=MAX_RETREAT_JUMP)
+    released = multiply(arm.ee_at(q_out), held.grasp)
+    after = ConcreteState(arm.config(q_out), others + ((body, released),), None, state.flags)
+    retreat = arm.cartesian(arm.checker(after), q_out, back, APPROACH_DISTANCE, rng, ctx,
+                            max_jump=MAX_RETREAT_JUMP)
     if isinstance(retreat, str):
         return Failure((), f"cannot retreat from {body} ({retreat})")
     segments = (Segment(tuple(path) + (q_grasp,), None), Segment(slide, held),
@@ -304,7 +210,7 @@ def _slides(setting: _Setting, state: ConcreteState, drawer: str, target_x: floa
     except KeyError:
         yield body, Failure((), f"{body} has no free pose")
         return
-    shape = setting.world.scene.body(body).shape
+    shape = setting.arm.world.scene.body(body).shape
     assert isinstance(shape, Box)
     offset = target_x - drawer_pose.position[0]
     direction = tuple(math.copysign(1.0, offset) * -c for c in PULL_DIRECTION)
@@ -324,12 +230,12 @@ def _generate_open(setting: _Setting, state: ConcreteState, action: ActionRef,
         if isinstance(slide, Failure):
             yield slide
             continue
-        robot = setting.config(slide.q_end)
+        robot = setting.arm.config(slide.q_end)
         objects = tuple((n, pose) for n, pose in state.objects if n != body)
         objects += ((body, slide.released),)
         can_pose = revealed_can_pose(setting.layout, slide.released)
-        set_state(setting.world, ConcreteState(robot, objects, None, state.flags))
-        hit = bodies_penetrated(setting.world, can, can_pose, robot=True)
+        set_state(setting.arm.world, ConcreteState(robot, objects, None, state.flags))
+        hit = bodies_penetrated(setting.arm.world, can, can_pose, robot=True)
         if hit:
             yield Failure((), f"the can found in {body} would touch {', '.join(hit)}")
             continue
@@ -355,7 +261,7 @@ def _generate_close(setting: _Setting, state: ConcreteState, action: ActionRef,
             continue
         objects = tuple((n, pose) for n, pose in state.objects if n != body)
         objects += ((body, slide.released),)
-        successor = ConcreteState(setting.config(slide.q_end), objects, None, state.flags)
+        successor = ConcreteState(setting.arm.config(slide.q_end), objects, None, state.flags)
         values = slide.values + ((f"{body}_pose", tuple(slide.released.to_list())),)
         yield concretization(action, values, slide.segments, {"ok": successor}, expected)
 
@@ -387,14 +293,11 @@ def _generate_pick(setting: _Setting, state: ConcreteState, action: ActionRef,
 def make_refiners(world: World, params: Mapping[str, Any]) -> dict[str, ActionRefiner]:
     """The open, close and pick refiners for ``world`` with the instance's ``refiner_params``."""
     layout = Layout.from_plain(params["layout"])
-    robot = world.robot.spec
-    resolution = default_resolution(robot.base_dims, len(robot.active_joints))
-    fine = tuple(r * FINE_RESOLUTION / max(resolution) for r in resolution)
     # Only pick is used; pick-and-place wants a placement region all the same.
     unused = Region("unused", (0.0, 0.0), (0.0, 0.0), 0.0)
     pick_params = PickPlaceParams(regions=(unused,), default_region="unused")
     pick = pick_place.make_refiners(world, pick_params.to_plain())["pick"]
-    setting = _Setting(world, layout, resolution, fine, pick)
+    setting = _Setting(Arm.of(world), layout, pick)
     return {
         "open": ActionRefiner("open", partial(_generate_open, setting)),
         "close": ActionRefiner("close", partial(_generate_close, setting)),

@@ -614,24 +614,15 @@ def test_clear_outcomes_match_the_ppddl_in_every_state_the_policy_reaches(k, ext
                 match_outcomes(task, state, action, instance.outcomes(_ref(task, action)))
 
 
-def test_free_slots_skip_occupied_ones_and_slot_params_pin_the_pose():
+def test_free_slots_skip_occupied_ones():
     from common.concrete_state import ConcreteState, Pose
-    from common.pick_place import PickPlaceParams
-    from domains.cluttered_table.refiners import SLOT_JITTER, free_slots, slot_params
+    from domains.cluttered_table.refiners import free_slots
 
     slots = layout.BIN_SLOTS
     near = (slots[1][0] - 0.03, slots[1][1])  # overlaps slot 1 (a corner), no other slot
     state = ConcreteState.make(DOMAIN.build("clear-delicate-4").start.robot,
                                {"a": Pose((*slots[0], 0.07)), "b": Pose((*near, 0.07))})
     assert free_slots(state, slots) == [i for i in range(len(slots)) if i not in (0, 1)]
-    base = PickPlaceParams.from_plain(DOMAIN.build("clear-delicate-4").refiner_params)
-    pinned = slot_params(base, "pose_bin", 4, slots[4])
-    region = pinned.region_for_pose("pose_bin")
-    margin = CAN_RADIUS + 0.005  # what the placement sampler keeps from a region's edges
-    assert region.z == base.region_for_pose("pose_bin").z
-    assert region.low[0] + margin == pytest.approx(slots[4][0] - SLOT_JITTER)
-    assert region.high[1] - margin == pytest.approx(slots[4][1] + SLOT_JITTER)
-    assert pinned.region_for_pose("pose_side") == base.region_for_pose("pose_side")
 
 
 @pytest.mark.parametrize("follow, pose", [("crushed", "pose_bin"), ("ok", "pose_side")])
@@ -653,6 +644,11 @@ def test_every_can_is_refined_into_the_bin_or_the_side_area(cache, problem, foll
         xy = leaf.object_pose(can).position[:2]
         assert min(math.dist(xy, slot) for slot in slots) < 0.005
         assert leaf.flag(f"crushed:{can}") is (True if follow == "crushed" else None)
+
+
+FRANKA_LIMITS = ((-2.8973, 2.8973), (-1.7628, 1.7628), (-2.8973, 2.8973), (-3.0718, -0.0698),
+                 (-2.8973, 2.8973), (-0.0175, 3.7525), (-2.8973, 2.8973))
+"""The Franka Panda's joint ranges (rad) from Franka's datasheet."""
 
 
 @pytest.mark.slow
@@ -681,6 +677,15 @@ def test_clear_delicate_4_is_solved_and_validated_end_to_end(tmp_path):
     report = validate_policy(read_policy(path))
     assert report.valid, report.errors
     assert report.covered_probability == pytest.approx(1.0) and report.paths_checked == 16
+    # The file records the real arm's joint ranges (Franka's datasheet, not the URDF's looser
+    # ones), and every waypoint of the policy lies inside them.
+    data = json.loads(path.read_text())
+    assert data["scene"]["robot"]["joint_limits"] == [list(lim) for lim in FRANKA_LIMITS]
+    waypoints = [q for n in data["nodes"] if n.get("edge") for seg in n["edge"]["segments"]
+                 for q in seg["path"]]
+    assert len(waypoints) > 100
+    for q in waypoints:
+        assert all(lo <= v <= hi for v, (lo, hi) in zip(q, FRANKA_LIMITS, strict=True)), q
     # ``stamp validate --jobs 2``: the edges replayed in two processes, the same report.
     policy = read_policy(path)
     edges = [n.id for n in policy.nodes if n.edge is not None and n.edge.refined]

@@ -359,7 +359,7 @@ def test_shared_and_coordinator_modules_never_import_pybullet(module):
 
 def test_workers_modules_never_import_the_web_stack():
     for module in ("workers.refiner", "workers.refine_path", "workers.world_cache",
-                   "workers.pick_place", "workers.validate", "workers.render"):
+                   "workers.manip.pick_place", "workers.validate", "workers.render"):
         code = f"import sys, {module}; print('\\n'.join(sys.modules))"
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                              check=True)

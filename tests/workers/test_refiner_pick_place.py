@@ -23,7 +23,7 @@ from common.refinement import (
 )
 from workers.collision import CollisionChecker
 from workers.motion import path_is_valid
-from workers.pick_place import FINE_RESOLUTION
+from workers.manip.arm import FINE_RESOLUTION
 from workers.refine_path import refine_path
 from workers.world_cache import WorldCache
 
