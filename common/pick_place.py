@@ -1,7 +1,7 @@
 """The abstract side of the pick-and-place refiners, as plain data (no PyBullet).
 
 What the coordinator and a domain's abstract side need to know about the geometric refiners of
-``workers.pick_place``, without loading them:
+``workers.manip.pick_place``, without loading them:
 
 - the action schemas they refine, with the role of each argument (:data:`PICK`, :data:`PLACE`):
   ``pick(can, grasp, traj)`` and ``place(can, pose, traj)``;

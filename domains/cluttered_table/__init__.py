@@ -27,7 +27,7 @@ types ``can grasp traj pose``; fluents ``(handempty) (holding ?c) (ontable ?c) (
 - goal ``(holding target)``.
 
 Obstructions are not in the initial model: the abstraction is optimistic, and refinement reports
-``(obstructs <traj> <can>)`` for the cans a grasp's motion runs into (``workers.pick_place``);
+``(obstructs <traj> <can>)`` for the cans a grasp's motion runs into (``workers.manip.pick_place``);
 the coordinator adds them and replans.
 
 **What the solver chooses, honestly.** Other cans have one pick trajectory each; the target has
@@ -52,7 +52,7 @@ with two delicate ones, and still branches on one crush. Which neighbours a sect
 names can vary between runs (IK and planning are time-budgeted), so the choice can too.
 
 **Geometric side** (:mod:`.refiners`, loaded by workers only): the pick and place refiners of
-``workers.pick_place``, with the target's pick limited to top grasps of its trajectory's heading
+``workers.manip.pick_place``, with the target's pick limited to top grasps of its trajectory's heading
 sector, and every concretization's outcome effects replaced by this domain's
 (:func:`.model.outcomes`); in the clear task, places at packed slots.
 
