@@ -42,7 +42,7 @@ from common.refinement import (
     Segment,
     Value,
 )
-from common.scene import Resource, Scene, body_from_plain, robot_from_plain
+from common.scene import Resource, Scene, Stability, body_from_plain, robot_from_plain
 
 FORMAT = "stamp-policy/2"
 """The ``format`` field of every file this module writes."""
@@ -322,8 +322,10 @@ def _read_scene(f: _Fields) -> Scene:
     listed = f.get("resources", optional=True)
     resources = () if listed.value is None else tuple(
         r.convert(Resource.from_plain) for r in listed.items())
+    check = f.get("stability", optional=True)
+    stability = None if check.value is None else check.convert(Stability.from_plain)
     return f.convert(lambda _: Scene(bodies, robot, tuple(
-        (str(k), str(v)) for k, v in (metadata.value or ())), resources))
+        (str(k), str(v)) for k, v in (metadata.value or ())), resources, stability))
 
 
 def _read_goal(f: _Fields) -> Goal:

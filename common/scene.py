@@ -268,14 +268,37 @@ class Resource:
 
 
 @dataclass(frozen=True)
+class Stability:
+    """That what the robot builds must stand: after every release, the boxes resting on or under
+    the released one (the movable boxes whose bounding boxes touch it, and theirs, transitively)
+    are run for ``duration_s`` of gravity on the fixed boxes they touch, and none may move more
+    than ``tolerance_m`` (``stamp validate``; ``workers.stability`` runs the physics)."""
+
+    duration_s: float = 1.0
+    tolerance_m: float = 0.005
+
+    def __post_init__(self) -> None:
+        _positive("stability check", duration_s=self.duration_s, tolerance_m=self.tolerance_m)
+
+    def to_plain(self) -> dict:
+        return {"duration_s": self.duration_s, "tolerance_m": self.tolerance_m}
+
+    @classmethod
+    def from_plain(cls, d: Mapping) -> Stability:
+        return cls(float(d["duration_s"]), float(d["tolerance_m"]))
+
+
+@dataclass(frozen=True)
 class Scene:
     """A world: named bodies and one robot. Body names are unique and never ``"robot"``.
-    ``resources`` are what the robot uses up as it moves (:class:`Resource`)."""
+    ``resources`` are what the robot uses up as it moves (:class:`Resource`); ``stability``, when
+    set, asks that what it builds stands (:class:`Stability`)."""
 
     bodies: tuple[Body, ...]
     robot: RobotSpec
     metadata: tuple[tuple[str, str], ...] = field(default=())
     resources: tuple[Resource, ...] = ()
+    stability: Stability | None = None
 
     def __post_init__(self) -> None:
         names = [b.name for b in self.bodies]
@@ -315,6 +338,8 @@ class Scene:
         }
         if self.resources:
             data["resources"] = [r.to_plain() for r in self.resources]
+        if self.stability is not None:
+            data["stability"] = self.stability.to_plain()
         return data
 
     @classmethod
@@ -325,6 +350,7 @@ class Scene:
             robot_from_plain(data["robot"]),
             tuple((k, v) for k, v in data.get("metadata", ())),
             tuple(Resource.from_plain(r) for r in data.get("resources", ())),
+            None if data.get("stability") is None else Stability.from_plain(data["stability"]),
         )
 
 

@@ -22,6 +22,9 @@ from the file alone (:mod:`workers.replay`, not the refiners' code) and checks:
   trajectory's end, the held object);
 - **resources** (a UAV's battery, :mod:`workers.resource_check`): every edge uses what its
   motions use, no level goes below 0, and every child states the level the replay leaves;
+- **stability** (a structure of planks, :mod:`workers.stability_check`): when the scene asks for
+  it, after every release the boxes resting on or under the released one stand through a second
+  of gravity (none moves more than the tolerance, 5 mm);
 - **goal leaves**: a leaf marked ``goal`` has a concrete state meeting the file's goal conditions
   and, when the file gives its abstract atoms, holds the goal atoms.
 
@@ -44,6 +47,7 @@ from pathlib import Path
 from common.policy_file import FilePath, PolicyEdge, PolicyFile, PolicyNode, read_policy
 from workers.replay_pool import check_edges
 from workers.resource_check import resource_errors
+from workers.stability_check import stability_errors
 
 PROBABILITY_TOL = 1e-6
 """How far from 1 an edge's outcome probabilities may sum."""
@@ -131,6 +135,7 @@ def validate_policy(policy: PolicyFile, *, max_time: float = math.inf, jobs: int
         n for n in sorted(first)
         if index[n].edge is not None and index[n].edge.refined and index[n].state is not None
     ], deadline=deadline, jobs=jobs)
+    settled: dict = {}
     for node_id in sorted(first):
         node = index[node_id]
         edge = node.edge
@@ -161,6 +166,11 @@ def validate_policy(policy: PolicyFile, *, max_time: float = math.inf, jobs: int
         if edge.refined and node.state is not None and policy.scene.resources:
             children = {o.child: index[o.child] for o in edge.outcomes}
             for message in resource_errors(policy.scene, node, edge, children):
+                report(node_id, message, edge)
+                ok = False
+        if edge.refined and node.state is not None and policy.scene.stability is not None:
+            children = {o.child: index[o.child] for o in edge.outcomes}
+            for message in stability_errors(policy.scene, node, edge, children, settled):
                 report(node_id, message, edge)
                 ok = False
         edge_ok[node_id] = ok and edge.refined

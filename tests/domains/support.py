@@ -19,3 +19,20 @@ def action_ref(task: GroundTask, action: int) -> ActionRef:
     """Ground action ``action`` of ``task`` as an :class:`ActionRef`."""
     ground_action = task.actions[action]
     return ActionRef(ground_action.schema, ground_action.args)
+
+
+def acting_states(task: GroundTask, result, state: int) -> list[int]:
+    """Every state a solved policy (``result``, an SSP solve) acts in from ``state``, all
+    outcomes followed (goal and dead-end states, where it has no action, left out)."""
+    seen, stack, out = {state}, [state], []
+    while stack:
+        s = stack.pop()
+        action = result.action_for(s)
+        if action is None:
+            continue
+        out.append(s)
+        for _, nxt in task.transition(action, s).successors:
+            if nxt not in seen:
+                seen.add(nxt)
+                stack.append(nxt)
+    return out

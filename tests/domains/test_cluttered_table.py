@@ -28,6 +28,7 @@ from common.refinement import ActionRef, Budget, PathStep, RefinementJob
 from coordinator.ssp.lao import LAOStar
 from domains.cluttered_table import DOMAIN, layout, layout_and_model, model
 from domains.registry import get_domain
+from tests.domains.support import acting_states
 from tests.domains.support import action_ref as _ref
 from tests.domains.support import task_of as _task
 
@@ -40,19 +41,7 @@ runaway search into a ``SolverTimeout`` instead of a hang."""
 
 def _policy_states(task, solver, state: int) -> list[int]:
     """Every non-goal state the policy from ``state`` reaches (all outcomes followed)."""
-    result = solver.solve(state, max_time=SOLVE_TIME)
-    seen, stack, out = {state}, [state], []
-    while stack:
-        s = stack.pop()
-        action = result.action_for(s)
-        if action is None:
-            continue
-        out.append(s)
-        for _, nxt in task.transition(action, s).successors:
-            if nxt not in seen:
-                seen.add(nxt)
-                stack.append(nxt)
-    return out
+    return acting_states(task, solver.solve(state, max_time=SOLVE_TIME), state)
 
 
 # -- registry, parameters, named problems ---------------------------------------------------------
