@@ -45,6 +45,7 @@ import pybullet as p
 
 from common.concrete_state import Pose
 from common.scene import Box
+from workers.world import set_contact_breaking_threshold
 
 DENSITY = 600.0
 """kg/m³: dry wood (a Keva plank of 11.4 x 1.9 x 0.64 cm weighs 8.3 g)."""
@@ -62,6 +63,11 @@ SOLVER_ITERATIONS = 150
 """Sequential-impulse iterations per step (Bullet's default is 50)."""
 CONTACT_ERP = 1.0
 """Fraction of a contact's penetration corrected per step (Bullet's default is 0.2)."""
+CONTACT_BREAKING_THRESHOLD = 0.02
+"""Bullet's default contact breaking threshold (m), which the physics needs to keep the contacts
+of a stack from one step to the next. Bullet keeps it in one process-wide global, which the
+collision worlds of :mod:`workers.world` set to 1 mm: with theirs in force, twisted-tower-24's
+first 13 planks moved 89 mm instead of 0.4. A check sets this one and puts theirs back."""
 SKIN = 1e-5
 """Metres every box is grown by on each side in the simulation, so that boxes placed touching
 overlap (see the module docstring)."""
@@ -159,6 +165,7 @@ def simulate(
     if len(set(names)) != len(names):
         raise ValueError(f"body names must be unique, got {names}")
     client = p.connect(p.DIRECT)
+    previous = set_contact_breaking_threshold(CONTACT_BREAKING_THRESHOLD, client)
     try:
         p.setPhysicsEngineParameter(fixedTimeStep=timestep, numSubSteps=0,
                                     numSolverIterations=SOLVER_ITERATIONS, contactERP=CONTACT_ERP,
@@ -186,6 +193,7 @@ def simulate(
                 peak[k] = max(peak[k], distance[k])
                 turn[k] = max(turn[k], _angle(orn, starts[k].orientation))
     finally:
+        set_contact_breaking_threshold(previous, client)
         p.disconnect(physicsClientId=client)
     motions = tuple(PlankMotion(b.name, peak[k], distance[k], turn[k])
                     for k, b in enumerate(planks))

@@ -54,6 +54,21 @@ with ``getClosestPoints``; none at 0.001)."""
 BASE_LINK = -1
 """PyBullet's index of a body's root link."""
 
+_threshold = [0.02]
+"""The contact breaking threshold in force in this process: Bullet keeps it in one global
+(``gContactBreakingThreshold``), whatever client sets it. Bullet's default until a world is
+built."""
+
+
+def set_contact_breaking_threshold(value: float, client: int) -> float:
+    """Set Bullet's process-wide contact breaking threshold (through ``client``); the value it
+    replaces. Physics that needs another one than the worlds here (``workers.stability``) sets
+    its own and puts the old one back."""
+    previous = _threshold[0]
+    p.setPhysicsEngineParameter(contactBreakingThreshold=value, physicsClientId=client)
+    _threshold[0] = value
+    return previous
+
 
 @dataclass(frozen=True, eq=False)
 class RobotModel:
@@ -112,9 +127,7 @@ def build_world(scene: Scene, client: int) -> World:
     p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
     # Few positive-distance contact points (they cost Python tuples in every getContactPoints);
     # see CONTACT_BREAKING_THRESHOLD for why not zero.
-    p.setPhysicsEngineParameter(
-        contactBreakingThreshold=CONTACT_BREAKING_THRESHOLD, physicsClientId=client
-    )
+    set_contact_breaking_threshold(CONTACT_BREAKING_THRESHOLD, client)
     bodies: dict[str, int] = {}
     for body in scene.bodies:
         bid = _load_body(body, client)

@@ -9,7 +9,7 @@ import pybullet as p
 import pytest
 
 from common.concrete_state import Pose
-from common.scene import Box, yaw_quaternion
+from common.scene import Box, Scene, panda_robot, yaw_quaternion
 from workers.stability import (
     TOLERANCE,
     BoxBody,
@@ -109,3 +109,27 @@ def test_duplicate_names_and_bad_durations_are_refused():
         simulate([plank], [TABLE], timestep=-1.0)
     with pytest.raises(KeyError):
         simulate([plank], [TABLE], duration=0.01).displacement("b")
+
+
+def test_a_collision_world_built_in_the_same_process_changes_nothing():
+    """Bullet keeps its contact breaking threshold in one process-wide global, and the refiners'
+    worlds set it to 1 mm: the same 13 planks of twisted-tower-24 must stand as well after one
+    was built (they moved 89 mm when the check ran with that threshold), and the world's own
+    threshold is back in force afterwards."""
+    from domains.keva.structure import PLANK_BOX, load_structure
+    from workers import world as worlds
+    from workers.world import CONTACT_BREAKING_THRESHOLD
+
+    structure = load_structure("twisted-tower-24")
+    top = Pose((0.5, 0.0, TOP))
+    planks = [(f"p{i}", PLANK_BOX, structure.plank_pose(i, top)) for i in range(13)]
+    before = simulate(planks, [TABLE])
+    client = p.connect(p.DIRECT)
+    try:
+        worlds.build_world(Scene((), panda_robot()), client)
+        assert worlds._threshold[0] == CONTACT_BREAKING_THRESHOLD
+        after = simulate(planks, [TABLE])
+        assert worlds._threshold[0] == CONTACT_BREAKING_THRESHOLD
+    finally:
+        p.disconnect(physicsClientId=client)
+    assert after == before and after.moved() == []
