@@ -458,6 +458,12 @@ def robot_from_plain(d: Mapping) -> RobotSpec:
 
 PANDA_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 PANDA_HOME = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
+PANDA_TUCK = (0.0, -0.62, 0.0, -1.37, 0.0, 0.75, 0.785)
+"""The arm held up over its base while a mobile Panda drives (``workers.manip.drive``): upright,
+the elbow bent, the gripper pointing down 0.17 m ahead of ``panda_link0`` and 0.76 m above it.
+Every link's bounding box stays within 0.27 m ahead of and behind ``panda_link0``'s axis and
+0.14 m to its sides (measured in PyBullet), so over the default platform (0.6 x 0.5 m) the
+robot's footprint is the platform's; its top is about 1.06 m above the base."""
 PANDA_JOINT_LIMITS: Limits = (
     (-2.8973, 2.8973),
     (-1.7628, 1.7628),
@@ -501,8 +507,11 @@ def panda_robot(
 
     The fingers are pinned open at ``finger_width`` (m each) and not planned. The end-effector
     frame is ``panda_grasptarget`` (between the fingertips). A mobile Panda rides on a box
-    platform whose top face is at the arm's base height; ``base_pose`` then gives the base height
-    and the initial (x, y, yaw).
+    platform centred under the arm whose top face is 1 mm below the arm's base height (the
+    bottom of ``panda_link0``, whose URDF frame the base pose is: PyBullet's base pose is the
+    inertial frame, 5 cm higher, which ``workers.world`` and ``workers.replay`` account for);
+    ``base_pose`` then gives the base height and the initial (x, y, yaw). :data:`PANDA_TUCK` is
+    the arm's configuration for driving.
     """
     platform = None
     offset = Pose()

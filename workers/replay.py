@@ -17,8 +17,9 @@ penetration deeper than the margin (1 mm, the refiners' :data:`PENETRATION_MARGI
   mounted is the scene's business, not the policy's; the refiners' world skips that pair too);
 - robot link pairs against each other, except parent/child pairs and the file's
   ``disabled_collisions`` (what ``URDF_USE_SELF_COLLISION`` plus the spec disables);
-- the held object against every other scene body and every robot link except the
-  ``gripper_links``; the platform against the arm's root link is not checked (bolted together).
+- the held object against every other scene body, a mobile robot's platform and every robot
+  link except the ``gripper_links``; the platform against the arm's root link is not checked
+  (bolted together).
 
 A pair is queried only when the axis-aligned bounding boxes Bullet keeps for its two sides
 overlap (``getAABB``): boxes that do not overlap hold shapes that cannot touch, so this skips
@@ -85,14 +86,20 @@ class ReplayWorld:
 
     # -- posing --------------------------------------------------------------------------------
     def set_config(self, q: Sequence[float]) -> None:
-        """Put the robot at configuration vector ``q`` (base coordinates first)."""
+        """Put the robot at configuration vector ``q`` (base coordinates first).
+
+        The base coordinates give the root link's URDF frame; PyBullet's base pose is the root
+        link's *inertial* frame (``panda_link0``'s is 5 cm above its URDF frame), so the robot
+        is reset to the base pose times the root link's local inertial frame."""
         spec = self.scene.robot
         cid = self.client
         base = spec.base_from_vector(q)
         if base is not None:
             position, orientation = base
-            p.resetBasePositionAndOrientation(self.robot, position, orientation,
-                                              physicsClientId=cid)
+            inertial = p.getDynamicsInfo(self.robot, -1, physicsClientId=cid)[3:5]
+            p.resetBasePositionAndOrientation(
+                self.robot, *p.multiplyTransforms(position, orientation, *inertial),
+                physicsClientId=cid)
             if self.platform is not None:
                 offset = spec.platform_offset
                 pos, orn = p.multiplyTransforms(position, orientation,
@@ -236,6 +243,10 @@ class ReplayWorld:
                     worst = (c[8], c[3], c[4])
             if worst and add(held_id, self.robot, worst):
                 return found
+            if self.platform is not None and _meets(held_box, platform_box):
+                hit = self._deepest(held_id, self.platform)
+                if hit and add(held_id, self.platform, hit):
+                    return found
         return found
 
     def body_penetrations(self, name: str) -> list[Penetration]:

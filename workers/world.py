@@ -261,7 +261,10 @@ def make_config_setter(world: World):
 
     Resets the base (mobile/flying robots; the platform follows) with
     ``resetBasePositionAndOrientation`` and all active joints with one
-    ``resetJointStatesMultiDof``.
+    ``resetJointStatesMultiDof``. The base coordinates give the root link's own (URDF) frame;
+    ``resetBasePositionAndOrientation`` sets its *inertial* frame (``panda_link0``'s is 5 cm
+    above its URDF frame), so the pose given to it is the base pose composed with the root
+    link's local inertial frame (``getDynamicsInfo(body, -1)``).
     """
     robot = world.robot
     cid = world.client
@@ -274,6 +277,10 @@ def make_config_setter(world: World):
     z0 = robot.spec.base_pose.position[2]
     platform = robot.platform
     off = robot.spec.platform_offset.position
+    inertial_pos, inertial_orn = p.getDynamicsInfo(body, BASE_LINK, physicsClientId=cid)[3:5]
+    ix, iy, iz = inertial_pos
+    upright = max(abs(v - w) for v, w in zip(inertial_orn, (0.0, 0.0, 0.0, 1.0))) < 1e-12
+    multiply = p.multiplyTransforms
     sin, cos = math.sin, math.cos
 
     def set_joints(q: Sequence[float]) -> None:
@@ -293,9 +300,13 @@ def make_config_setter(world: World):
         else:
             x, y, z, yaw = q[0], q[1], q[2], q[3]
         quat = (0.0, 0.0, sin(yaw / 2.0), cos(yaw / 2.0))
-        reset_base(body, (x, y, z), quat, physicsClientId=cid)
+        c, s = cos(yaw), sin(yaw)
+        if upright:  # the root link's frame, turned by yaw, times its inertial offset
+            inertial = (x + c * ix - s * iy, y + s * ix + c * iy, z + iz), quat
+        else:
+            inertial = multiply((x, y, z), quat, inertial_pos, inertial_orn)
+        reset_base(body, *inertial, physicsClientId=cid)
         if platform is not None:
-            c, s = cos(yaw), sin(yaw)
             pos = (x + c * off[0] - s * off[1], y + s * off[0] + c * off[1], z + off[2])
             reset_base(platform, pos, quat, physicsClientId=cid)
         if joints:
