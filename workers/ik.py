@@ -194,7 +194,11 @@ def _make_jacobian(world: World):
         lin, ang = np.asarray(lin), np.asarray(ang)
         offset = lin.shape[1] - n  # a floating base adds 6 leading columns
         cols = [offset + c for c in columns]
-        return state[4], state[5], np.vstack([lin[:, cols], ang[:, cols]])
+        # calculateJacobian answers in the base's frame: turn it into the world's (a mobile
+        # base turned by yaw otherwise steps every iteration the wrong way).
+        base = p.getBasePositionAndOrientation(body, physicsClientId=cid)[1]
+        turn = np.array(p.getMatrixFromQuaternion(base)).reshape(3, 3)
+        return state[4], state[5], np.vstack([turn @ lin[:, cols], turn @ ang[:, cols]])
 
     return jacobian
 

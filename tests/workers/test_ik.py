@@ -72,3 +72,24 @@ def test_mobile_ik_keeps_the_base(mobile_world):
     assert result.config[:3] == base
     set_config(mobile_world, result.config)
     assert pose_error(ee_pose(mobile_world), target)[0] <= 1e-3
+
+
+def test_mobile_ik_reaches_the_same_target_whichever_way_the_base_faces(mobile_world):
+    """The target 0.45 m ahead of the base and 0.1 m to its left, gripper down, with the base
+    turned to 0, 90, 180 and -135 degrees and moved: the same reach relative to the base, so
+    every one is solved from the home joints within a few attempts (with the Jacobian in the
+    base's frame instead of the world's, every yaw but 0 diverged)."""
+    from common.scene import PANDA_HOME
+
+    checker = CollisionChecker(mobile_world, ignore=[b.name for b in mobile_world.scene.bodies])
+    for yaw in (0.0, math.pi / 2, math.pi, -3 * math.pi / 4):
+        c, s = math.cos(yaw), math.sin(yaw)
+        base = (-1.0, 1.0, yaw)
+        ahead = (base[0] + 0.45 * c - 0.1 * s, base[1] + 0.45 * s + 0.1 * c, 0.2)
+        # Gripper pointing down, its x axis along the base's heading: a yaw turn of (1, 0, 0, 0).
+        target = Pose(ahead, (math.cos(yaw / 2), math.sin(yaw / 2), 0.0, 0.0))
+        result = solve_ik(mobile_world, target, is_valid=checker.is_valid, max_time=5.0, seed=0,
+                          base=base, start=base + PANDA_HOME, max_attempts=2)
+        assert result.solved, (yaw, result)
+        set_config(mobile_world, result.config)
+        assert pose_error(ee_pose(mobile_world), target)[0] <= 1e-3
