@@ -146,6 +146,26 @@ class Pose:
             raise ValueError(f"a pose is 7 numbers, got {len(values)}")
         return cls(tuple(values[:3]), tuple(values[3:]))  # type: ignore[arg-type]
 
+    def compose(self, other: Pose) -> Pose:
+        """The transform ``self * other``: ``other`` given in the frame this pose places,
+        expressed in this pose's parent frame."""
+        rotated = _rotate(self.orientation, other.position)
+        position = tuple(a + r for a, r in zip(self.position, rotated))
+        return Pose(position, _quat_multiply(self.orientation, other.orientation))  # type: ignore[arg-type]
+
+
+def _quat_multiply(a: Sequence[float], b: Sequence[float]) -> Quat:
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
+
+
+def _rotate(q: Sequence[float], v: Sequence[float]) -> Vec3:
+    x, y, z, _ = _quat_multiply(_quat_multiply(q, (v[0], v[1], v[2], 0.0)),
+                                (-q[0], -q[1], -q[2], q[3]))
+    return (x, y, z)
+
 
 @dataclass(frozen=True)
 class RobotConfig:
@@ -180,6 +200,29 @@ class HeldObject:
     grasp: Pose
 
 
+@dataclass(frozen=True)
+class Resting:
+    """That an object rests on another one (``on``: a glass on a tray), and its pose in that
+    object's frame, so that it moves with it."""
+
+    on: str
+    pose: Pose
+
+
+def riders_of(resting: Mapping[str, Resting], name: str) -> tuple[tuple[str, Pose], ...]:
+    """The objects resting on ``name`` directly or through others (``resting``: object ->
+    :class:`Resting`, without cycles), each with its pose in ``name``'s frame; sorted."""
+    out = []
+    for item in sorted(resting):
+        pose, current = resting[item].pose, resting[item].on
+        while current != name and current in resting and current != item:
+            pose = resting[current].pose.compose(pose)
+            current = resting[current].on
+        if current == name:
+            out.append((item, pose))
+    return tuple(out)
+
+
 def _canonical_flag(value: FlagValue) -> FlagValue:
     if isinstance(value, bool | int | str):
         return value
@@ -212,16 +255,43 @@ class ConcreteState:
     objects: tuple[tuple[str, Pose], ...] = ()
     held: HeldObject | None = None
     flags: tuple[tuple[str, FlagValue], ...] = field(default=())
+    resting: tuple[tuple[str, Resting], ...] = ()
 
     def __post_init__(self) -> None:
         objects = _named_items(self.objects, "object")
         flags = _named_items(self.flags, "flag")
+        resting = _named_items(self.resting, "resting object")
         for _, value in flags:
             _canonical_flag(value)  # type check
         if self.held is not None and any(n == self.held.name for n, _ in objects):
             raise ValueError(f"held object {self.held.name!r} must not also have a free pose")
         object.__setattr__(self, "objects", objects)
         object.__setattr__(self, "flags", flags)
+        object.__setattr__(self, "resting", resting)
+        if resting:
+            self._check_resting()
+
+    def _check_resting(self) -> None:
+        """Supports form no cycle; the held object rests on nothing; an object carried (resting,
+        through its supports, on the held one) has no free pose, any other resting one has."""
+        held = None if self.held is None else self.held.name
+        supports = {name: r.on for name, r in self.resting}
+        free = {n for n, _ in self.objects}
+        for name in supports:
+            if name == held:
+                raise ValueError(f"the held object {name!r} cannot rest on {supports[name]!r}")
+            seen, current = {name}, supports[name]
+            while current in supports:
+                if current in seen:
+                    raise ValueError(f"{name!r} rests on itself through {sorted(seen)}")
+                seen.add(current)
+                current = supports[current]
+            carried = current == held
+            if carried and name in free:
+                raise ValueError(f"{name!r} rests on the held {held!r}: it has no free pose")
+            if not carried and name not in free:
+                raise ValueError(f"{name!r} rests on {supports[name]!r}, which is not held, "
+                                 "but has no free pose")
 
     @classmethod
     def make(
@@ -249,6 +319,34 @@ class ConcreteState:
                 return value
         return default
 
+    def carried(self) -> tuple[tuple[str, Pose], ...]:
+        """The objects that ride with the held one (resting on it, or on one that does), each
+        with its pose in the held object's frame; sorted by name."""
+        if self.held is None or not self.resting:
+            return ()
+        return riders_of(dict(self.resting), self.held.name)
+
+    def picked(self, name: str, grasp: Pose, robot: RobotConfig) -> ConcreteState:
+        """The state after the gripper takes free object ``name`` with ``grasp`` (the robot at
+        ``robot``): it rests on nothing any more, and what rests on it rides along (its free
+        pose dropped, its resting kept)."""
+        riders = {n for n, _ in riders_of(dict(self.resting), name)}
+        objects = tuple((n, p) for n, p in self.objects if n != name and n not in riders)
+        resting = tuple((n, r) for n, r in self.resting if n != name)
+        return ConcreteState(robot, objects, HeldObject(name, grasp), self.flags, resting)
+
+    def released(self, pose: Pose, robot: RobotConfig, on: tuple[str, Pose] | None = None
+                 ) -> ConcreteState:
+        """The state after the gripper lets go of its object at world ``pose`` (the robot at
+        ``robot``): what rode on it gets its free pose back (still resting on it), and the
+        object rests on ``on`` (a support's name and the object's pose in its frame), if given."""
+        if self.held is None:
+            raise ValueError("nothing is held")
+        free = dict(self.objects) | {self.held.name: pose}
+        free |= {n: pose.compose(rel) for n, rel in self.carried()}
+        resting = tuple(self.resting) + ((self.held.name, Resting(*on)),) if on else self.resting
+        return ConcreteState(robot, tuple(free.items()), None, self.flags, resting)
+
     # -- canonical form ---------------------------------------------------------------------------
     def canonical_key(self) -> tuple:
         """Hashable integer/str form; equal keys mean the same node (see module docstring).
@@ -263,6 +361,8 @@ class ConcreteState:
                 held,
                 tuple((n, _flag_key(v)) for n, v in self.flags),
             )
+            if self.resting:  # absent otherwise: the keys of states without it stay as they were
+                cached += (tuple((n, r.on, r.pose.canonical_key()) for n, r in self.resting),)
             object.__setattr__(self, "_key", cached)  # a cache, not a field
         return cached
 
@@ -276,6 +376,7 @@ class ConcreteState:
             tuple((n, p.canonical()) for n, p in self.objects),
             held,
             tuple((n, _canonical_flag(v)) for n, v in self.flags),
+            tuple((n, Resting(r.on, r.pose.canonical())) for n, r in self.resting),
         )
 
     def digest(self) -> str:
@@ -287,7 +388,7 @@ class ConcreteState:
     def to_plain(self) -> dict:
         """JSON- and msgpack-ready dict (floats kept as they are; the policy file uses this)."""
         robot = self.robot
-        return {
+        data = {
             "v": WIRE_VERSION,
             "joints": list(robot.joints),
             "base": None if robot.base is None else robot.base.to_list(),
@@ -295,6 +396,9 @@ class ConcreteState:
             "held": None if self.held is None else [self.held.name, self.held.grasp.to_list()],
             "flags": [[n, v] for n, v in self.flags],
         }
+        if self.resting:
+            data["resting"] = [[n, r.on, r.pose.to_list()] for n, r in self.resting]
+        return data
 
     @classmethod
     def from_plain(cls, data: Mapping) -> ConcreteState:
@@ -308,6 +412,8 @@ class ConcreteState:
             tuple((n, Pose.from_list(p)) for n, p in data["objects"]),
             None if held is None else HeldObject(held[0], Pose.from_list(held[1])),
             tuple((n, v) for n, v in data["flags"]),
+            tuple((n, Resting(str(on), Pose.from_list(pose)))
+                  for n, on, pose in data.get("resting", ())),
         )
 
     def to_msgpack(self) -> bytes:

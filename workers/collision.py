@@ -46,7 +46,8 @@ class Contact:
 class CollisionChecker:
     """``checker(q) -> bool``: is the robot at configuration vector ``q`` in collision?
 
-    Built for one world and one attachment (``held``): attaching is done once here, since it
+    Built for one world and one attachment (``held``, and the ``carried`` objects riding on it,
+    each with its pose in the held object's frame): attaching is done once here, since it
     changes collision filters. Bodies named in ``ignore`` are not obstacles for this checker (e.g.
     the object about to be grasped during the last centimetres of an approach). ``checks`` counts
     the calls. The checker owns no PyBullet state beyond what it sets on every call, so several
@@ -61,12 +62,14 @@ class CollisionChecker:
         *,
         margin: float = PENETRATION_MARGIN,
         ignore: Iterable[str] = (),
+        carried: Sequence[tuple[str, Pose]] = (),
     ) -> None:
         self.world = world
         self.held = held
+        self.carried = tuple(carried)
         self.margin = margin
         self._count = [0]
-        attach(world, held)
+        attach(world, held, self.carried)
         self._set_config = make_config_setter(world)
         self._ignore = frozenset(world.bodies[n] for n in ignore)
         robot = world.robot
@@ -76,18 +79,21 @@ class CollisionChecker:
                 robot.body,
                 robot.platform,
                 None if held is None else world.bodies[held.name],
+                *(world.bodies[name] for name, _ in self.carried),
             )
             if b is not None
         )
-        self._hold = self._make_hold(world, held)
+        self._hold = self._make_hold(world, held, self.carried)
         self._check = self._make_check()
         check = self._check
         #: ``is_valid(q) == not checker(q)``: the validity function motion planners take.
         self.is_valid: Callable[[Sequence[float]], bool] = lambda q: not check(q)
 
     @staticmethod
-    def _make_hold(world: World, held: HeldObject | None) -> Callable[[], None] | None:
-        """A closure moving the held object to ``ee * grasp`` at the current configuration."""
+    def _make_hold(world: World, held: HeldObject | None,
+                   carried: Sequence[tuple[str, Pose]] = ()) -> Callable[[], None] | None:
+        """A closure moving the held object to ``ee * grasp`` at the current configuration (and
+        the carried ones with it)."""
         if held is None:
             return None
         robot = world.robot
@@ -101,10 +107,16 @@ class CollisionChecker:
             p.resetBasePositionAndOrientation,
         )
 
+        riding = tuple((world.bodies[name], rel.position, rel.orientation)
+                       for name, rel in carried)
+
         def hold() -> None:
             state = link_state(body, ee, computeForwardKinematics=1, physicsClientId=cid)
             pos, orn = multiply(state[4], state[5], gpos, gorn)
             reset(obj, pos, orn, physicsClientId=cid)
+            for other, rpos, rorn in riding:
+                cpos, corn = multiply(pos, orn, rpos, rorn)
+                reset(other, cpos, corn, physicsClientId=cid)
 
         return hold
 
@@ -173,13 +185,16 @@ class CollisionChecker:
         ]
 
     def colliding_bodies(self, q: Sequence[float]) -> frozenset[str]:
-        """Names of the obstacles (bodies other than the held object) in collision at ``q``."""
-        held = None if self.held is None else self.held.name
+        """Names of the obstacles (bodies other than the held and carried objects) in collision
+        at ``q``."""
+        moving = {"robot", *(name for name, _ in self.carried)}
+        if self.held is not None:
+            moving.add(self.held.name)
         return frozenset(
             name
             for c in self.contacts(q)
             for name in (c.body_a, c.body_b)
-            if name not in ("robot", held)
+            if name not in moving
         )
 
 

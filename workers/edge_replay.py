@@ -13,7 +13,7 @@ import time
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
-from common.concrete_state import ConcreteState, HeldObject, Pose
+from common.concrete_state import ConcreteState, HeldObject, Pose, riders_of
 from common.policy_file import PolicyEdge, PolicyNode
 from common.scene import RobotSpec
 from common.straight_motion import deltas, lerp
@@ -94,10 +94,15 @@ class EdgeReplay:
         unknown = self._body_errors(state)
         if unknown:
             return [f"the node's state: {e}" for e in unknown]
+        errors = self._resting_errors(state)
+        if errors:
+            return [f"the node's state: {e}" for e in errors]
         world.load_state(state)
+        self.resting = dict(state.resting)
+        carried = state.carried()
         free = dict(state.objects)
         for body in world.scene.bodies:
-            if body.movable and body.name not in free and (
+            if body.movable and body.name not in free and body.name not in dict(carried) and (
                 state.held is None or state.held.name != body.name
             ):
                 free[body.name] = body.pose
@@ -114,11 +119,14 @@ class EdgeReplay:
                 return [f"{where} starts {gap:.4g} away from {before} (a gap in the trajectory)"]
             world.set_config(first)
             if not _same_held(held, segment.held):
-                error = self._attachment(held, segment.held, free, where)
+                error = self._attachment(held, segment.held, free, where, carried)
                 if error:
                     return [error]
+                carried = (() if segment.held is None
+                           else riders_of(self.resting, segment.held.name))
             held = segment.held
-            error = self._limits(segment.path, where) or self._replay(segment.path, held, where)
+            error = self._limits(segment.path, where) or self._replay(segment.path, held, where,
+                                                                      carried)
             if error:
                 return [error]
             q_prev = segment.path[-1]
@@ -133,17 +141,17 @@ class EdgeReplay:
                 continue
             q_end = q_prev
             if o.segments:
-                error = self._outcome_motion(o.segments, q_prev, held)
+                error = self._outcome_motion(o.segments, q_prev, held, carried)
                 if error:
                     errors.append(f"outcome {o.name}: {error}")
                     continue
                 q_end = o.segments[-1].path[-1]
             errors += [f"outcome {o.name}: child n{child.id}: {e}"
-                       for e in self._child(child.state, q_end, held, free, hidden)]
+                       for e in self._child(child.state, q_end, held, free, hidden, carried)]
             if o.segments:  # the next outcome starts where the trajectory ended
                 world.set_config(q_prev)
                 if held is not None:
-                    world.carry(held)
+                    world.carry(held, carried)
         return errors
 
     def _limits(self, path, where: str) -> str | None:
@@ -158,7 +166,8 @@ class EdgeReplay:
                 return f"{where} waypoint {i} is outside the limits of coordinate {bad[0]}"
         return None
 
-    def _outcome_motion(self, segments, q_start, held: HeldObject | None) -> str | None:
+    def _outcome_motion(self, segments, q_start, held: HeldObject | None,
+                        carried=()) -> str | None:
         """Replay the motion only one outcome makes (a drift) from the trajectory's end
         ``q_start``, the attachment unchanged; why it is not valid, or ``None``."""
         q_prev = q_start
@@ -170,20 +179,24 @@ class EdgeReplay:
                         if k == 0 else f"{where} starts {gap:.4g} away from where the last ended")
             if not _same_held(held, segment.held):
                 return f"{where} changes what the gripper holds (an outcome's motion cannot)"
-            error = self._limits(segment.path, where) or self._replay(segment.path, held, where)
+            error = self._limits(segment.path, where) or self._replay(segment.path, held, where,
+                                                                      carried)
             if error:
                 return error
             q_prev = segment.path[-1]
         return None
 
-    def _attachment(self, held, new, free, where) -> str | None:
+    def _attachment(self, held, new, free, where, carried=()) -> str | None:
         world = self.world
         if held is not None and new is not None:
             return (f"{where} holds {new.name} with another grasp than the previous segment's "
                     f"{held.name} (no release in between)")
-        if held is not None:  # release: the object stays where the gripper had it
+        if held is not None:  # release: the object, and what rides on it, stays where it is
             free[held.name] = world.held_pose(held)
             world.place(held.name, free[held.name])
+            for name, rel in carried:
+                free[name] = free[held.name].compose(rel)
+                world.place(name, free[name])
             return None
         assert new is not None
         if new.name not in self.movable:
@@ -194,9 +207,11 @@ class EdgeReplay:
         if dp > ATTACH_POSITION_TOL or da > ATTACH_ANGLE_TOL:
             return (f"{where} grasps {new.name} {dp * 1000:.1f} mm / {da:.3f} rad away from "
                     "where the object is")
+        for name, _ in riders_of(self.resting, new.name):  # they ride along from here
+            free.pop(name, None)
         return None
 
-    def _replay(self, path, held: HeldObject | None, where: str) -> str | None:
+    def _replay(self, path, held: HeldObject | None, where: str, carried=()) -> str | None:
         world = self.world
         wrapped = self.wrapped
         for i, (a, b) in enumerate(zip(path, path[1:] or path)):
@@ -209,8 +224,9 @@ class EdgeReplay:
                 q = lerp(a, delta, t, wrapped)
                 world.set_config(q)
                 if held is not None:
-                    world.carry(held)
-                hits = world.penetrations(held, first_only=True)
+                    world.carry(held, carried)
+                hits = world.penetrations(held, first_only=True,
+                                          carried=[name for name, _ in carried])
                 if hits:
                     at = f"waypoint {i}" if s == 0 else (
                         f"waypoint {i + 1}" if s == n else
@@ -232,10 +248,33 @@ class EdgeReplay:
                    for name, _ in state.objects if name not in self.movable]
         return errors
 
-    def _child(self, child: ConcreteState, q_end, held, free, hidden) -> list[str]:
-        errors = self._body_errors(child)
+    def _resting_errors(self, state: ConcreteState) -> list[str]:
+        """Why ``state``'s resting objects are not where their supports put them (both free:
+        the stated poses must agree with the resting pose, 1 mm / 0.01 rad)."""
+        free = dict(state.objects)
+        errors = []
+        for name, rest in state.resting:
+            if name not in self.movable:
+                errors.append(f"{name} rests on {rest.on} but is not a movable body")
+            elif rest.on not in self.movable:
+                errors.append(f"{name} rests on {rest.on}, which is not a movable body")
+            elif name in free and rest.on in free:
+                dp, da = _pose_gap(free[name], free[rest.on].compose(rest.pose))
+                if dp > ATTACH_POSITION_TOL or da > ATTACH_ANGLE_TOL:
+                    errors.append(f"{name} rests on {rest.on} but is stated {dp * 1000:.1f} mm "
+                                  f"/ {da:.3f} rad away from where its resting pose puts it")
+        return errors
+
+    def _child(self, child: ConcreteState, q_end, held, free, hidden, carried=()) -> list[str]:
+        errors = self._body_errors(child) + self._resting_errors(child)
         if errors:
             return errors
+        stated = dict(child.carried())
+        replayed = dict(carried)
+        if set(stated) != set(replayed) or any(
+                not _poses_agree(stated[n], replayed[n]) for n in stated):
+            errors.append(f"the objects riding on the held one ({sorted(stated)}) disagree with "
+                          f"the replay ({sorted(replayed)})")
         gap = _gap(self.spec.vector_from_config(child.robot), q_end)
         if gap > CONFIG_TOL:
             errors.append(f"its configuration is {gap:.4g} away from the trajectory's end")

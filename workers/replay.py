@@ -132,9 +132,14 @@ class ReplayWorld:
         """Move body ``name`` to ``pose``."""
         self._move(self.bodies[name], pose.position, pose.orientation)
 
-    def carry(self, held: HeldObject) -> None:
-        """Move the held object to where the gripper has it (:meth:`held_pose`)."""
-        self._move(self.bodies[held.name], *self._held_transform(held))
+    def carry(self, held: HeldObject, carried: Sequence[tuple[str, Pose]] = ()) -> None:
+        """Move the held object to where the gripper has it (:meth:`held_pose`), and each
+        carried one (with its pose in the held object's frame) along with it."""
+        pos, orn = self._held_transform(held)
+        self._move(self.bodies[held.name], pos, orn)
+        for name, rel in carried:
+            self._move(self.bodies[name],
+                       *p.multiplyTransforms(pos, orn, rel.position, rel.orientation))
 
     def _move(self, body: int, position: Sequence[float], orientation: Sequence[float]) -> None:
         p.resetBasePositionAndOrientation(body, position, orientation,
@@ -143,14 +148,15 @@ class ReplayWorld:
 
     def load_state(self, state: ConcreteState) -> None:
         """Robot at the state's configuration, free objects at their poses (movable bodies the
-        state does not mention at their scene poses), the held object in the gripper."""
+        state does not mention at their scene poses), the held object in the gripper and what
+        rests on it riding along."""
         self.set_config(self.scene.robot.vector_from_config(state.robot))
         poses = dict(state.objects)
         for body in self.scene.bodies:
             if body.movable and (state.held is None or body.name != state.held.name):
                 self.place(body.name, poses.get(body.name, body.pose))
         if state.held is not None:
-            self.carry(state.held)
+            self.carry(state.held, state.carried())
 
     # -- checking ------------------------------------------------------------------------------
     def _label(self, body: int, link: int) -> str:
@@ -186,9 +192,11 @@ class ReplayWorld:
     def _refresh_box(self, body: int) -> None:
         self._boxes[self._box_row[body]] = self._body_box(body)
 
-    def penetrations(self, held: HeldObject | None, *, first_only: bool = False
-                     ) -> list[Penetration]:
-        """Collisions at the current poses (see the module docstring)."""
+    def penetrations(self, held: HeldObject | None, *, first_only: bool = False,
+                     carried: Sequence[str] = ()) -> list[Penetration]:
+        """Collisions at the current poses (see the module docstring); the ``carried`` objects
+        ride on the held one and are checked like it, against every robot link, the platform
+        and every body but the held one and each other."""
         found: list[Penetration] = []
         held_id = None if held is None else self.bodies[held.name]
 
@@ -246,6 +254,19 @@ class ReplayWorld:
             if self.platform is not None and _meets(held_box, platform_box):
                 hit = self._deepest(held_id, self.platform)
                 if hit and add(held_id, self.platform, hit):
+                    return found
+        riding = {self.bodies[name] for name in carried}
+        for rid in riding:
+            rbox = boxes[self._box_row[rid]]
+            for bid, box in zip(self.bodies.values(), boxes):
+                if bid == held_id or bid in riding or not _meets(rbox, box):
+                    continue
+                hit = self._deepest(rid, bid)
+                if hit and add(rid, bid, hit):
+                    return found
+            if self.platform is not None and _meets(rbox, self._body_box(self.platform)):
+                hit = self._deepest(rid, self.platform)
+                if hit and add(rid, self.platform, hit):
                     return found
         return found
 

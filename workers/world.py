@@ -13,8 +13,9 @@ Collision filtering (used by :mod:`workers.collision`):
 - every robot link, and a mobile robot's platform, is in group :data:`ROBOT_GROUP` and collides
   with everything; obstacles (fixed bodies and free movable objects) are in
   :data:`OBSTACLE_GROUP` and do not collide with each other (their contacts are never needed and
-  would cost time in every ``performCollisionDetection``); the held object is in
-  :data:`HELD_GROUP` and collides with the robot and the obstacles;
+  would cost time in every ``performCollisionDetection``); the held object, and the objects
+  resting on it that ride along (a glass on a held tray: ``ConcreteState.carried``), are in
+  :data:`HELD_GROUP` and collide with the robot and the obstacles, not with each other;
 - self-collision is the URDF's (``URDF_USE_SELF_COLLISION``; PyBullet skips parent/child pairs)
   plus the spec's ``disabled_collisions`` turned off one by one with ``setCollisionFilterPair``;
 - the held object's pairs with the spec's ``gripper_links`` are turned off while it is held.
@@ -333,18 +334,24 @@ def ee_pose(world: World) -> Pose:
     return Pose(pos, orn)
 
 
-def attach(world: World, held: HeldObject | None) -> None:
-    """Make ``held`` the object in the gripper (``None``: the gripper is empty).
+def attach(world: World, held: HeldObject | None,
+           carried: Sequence[tuple[str, Pose]] = ()) -> None:
+    """Make ``held`` the object in the gripper (``None``: the gripper is empty), with the
+    ``carried`` objects (each with its pose in the held object's frame) riding on it.
 
     Sets collision groups and gripper pairs for every movable body (so any previous attachment is
-    undone) and moves the held object to the gripper at the current configuration.
+    undone) and moves the held and carried objects to the gripper at the current configuration.
     """
     robot = world.robot
     cid = world.client
+    riding = {name for name, _ in carried}
+    if riding and held is None:
+        raise ValueError("objects can only ride on a held object")
     for name in world.scene.movable_names:
         bid = world.bodies[name]
         is_held = held is not None and held.name == name
-        group, mask = (HELD_GROUP, _HELD_MASK) if is_held else (OBSTACLE_GROUP, _OBSTACLE_MASK)
+        moves = is_held or name in riding
+        group, mask = (HELD_GROUP, _HELD_MASK) if moves else (OBSTACLE_GROUP, _OBSTACLE_MASK)
         for link in range(BASE_LINK, p.getNumJoints(bid, physicsClientId=cid)):
             p.setCollisionFilterGroupMask(bid, link, group, mask, physicsClientId=cid)
         for link in robot.gripper_links:
@@ -352,13 +359,16 @@ def attach(world: World, held: HeldObject | None) -> None:
                 robot.body, bid, link, BASE_LINK, 0 if is_held else 1, physicsClientId=cid
             )
     if held is not None:
-        if held.name not in world.scene.movable_names:
-            raise ValueError(f"{held.name!r} is not a movable body")
-        place_held(world, held)
+        for name in (held.name, *riding):
+            if name not in world.scene.movable_names:
+                raise ValueError(f"{name!r} is not a movable body")
+        place_held(world, held, carried)
 
 
-def place_held(world: World, held: HeldObject) -> Pose:
-    """Move the held object to ``ee_pose * grasp`` and return that world pose."""
+def place_held(world: World, held: HeldObject,
+               carried: Sequence[tuple[str, Pose]] = ()) -> Pose:
+    """Move the held object to ``ee_pose * grasp`` (and each carried one to that pose times its
+    own) and return the held object's world pose."""
     ee = ee_pose(world)
     pos, orn = p.multiplyTransforms(
         ee.position, ee.orientation, held.grasp.position, held.grasp.orientation
@@ -366,15 +376,19 @@ def place_held(world: World, held: HeldObject) -> Pose:
     p.resetBasePositionAndOrientation(
         world.bodies[held.name], pos, orn, physicsClientId=world.client
     )
+    for name, rel in carried:
+        cpos, corn = p.multiplyTransforms(pos, orn, rel.position, rel.orientation)
+        p.resetBasePositionAndOrientation(world.bodies[name], cpos, corn,
+                                          physicsClientId=world.client)
     return Pose(pos, orn)
 
 
 def set_state(world: World, state: ConcreteState) -> None:
-    """Load a concrete state: robot configuration, free object poses, held object.
+    """Load a concrete state: robot configuration, free object poses, held and carried objects.
 
     Every movable body ends up where ``state`` says, whatever the world held before (worlds are
     reused across jobs): at its pose in ``state.objects``, in the gripper if it is the held
-    object, else back at its scene pose. Flags are the domain's business (e.g. a refiner may hide
+    object, riding on it if it is carried, else back at its scene pose. Flags are the domain's business (e.g. a refiner may hide
     a crushed can); they are ignored here.
     """
     spec = world.robot.spec
@@ -392,7 +406,7 @@ def set_state(world: World, state: ConcreteState) -> None:
                 pose.orientation,
                 physicsClientId=world.client,
             )
-    attach(world, state.held)
+    attach(world, state.held, state.carried())
 
 
 def object_pose(world: World, name: str) -> Pose:

@@ -35,7 +35,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from common.concrete_state import Pose, Quat, Vec3
+from common.concrete_state import Pose, Quat
 from common.scene import Box
 
 PLANK_SIZE: tuple[float, float, float] = (0.114, 0.019, 0.0064)
@@ -61,7 +61,7 @@ class Structure:
     def plank_pose(self, i: int, table_top: Pose) -> Pose:
         """World pose of plank ``i`` when the structure frame is at ``table_top`` (a pose on the
         table's top surface, z up)."""
-        return compose(table_top, self.planks[i])
+        return table_top.compose(self.planks[i])
 
 
 def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> Quat:
@@ -72,25 +72,6 @@ def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> Quat:
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
     return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
             cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy)
-
-
-def _multiply(a: Quat, b: Quat) -> Quat:
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return (aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
-
-
-def _rotate(q: Quat, v: Vec3) -> Vec3:
-    x, y, z, _ = _multiply(_multiply(q, (v[0], v[1], v[2], 0.0)), (-q[0], -q[1], -q[2], q[3]))
-    return (x, y, z)
-
-
-def compose(a: Pose, b: Pose) -> Pose:
-    """The pose ``a * b``: ``b`` given in the frame ``a`` places, expressed in ``a``'s parent."""
-    rotated = _rotate(a.orientation, b.position)
-    position = tuple(p + r for p, r in zip(a.position, rotated))
-    return Pose(position, _multiply(a.orientation, b.orientation))  # type: ignore[arg-type]
 
 
 def structure_names() -> tuple[str, ...]:

@@ -86,10 +86,10 @@ class Arm:
         return tuple(q[: self.world.robot.spec.base_dims])
 
     def checker(self, state: ConcreteState, ignore: Sequence[str] = ()) -> CollisionChecker:
-        """Load ``state`` into the world and return a checker with its attachment in force,
-        blind to the bodies in ``ignore``."""
+        """Load ``state`` into the world and return a checker with its attachment (the held
+        object and what rides on it) in force, blind to the bodies in ``ignore``."""
         set_state(self.world, state)
-        return CollisionChecker(self.world, state.held, ignore=ignore)
+        return CollisionChecker(self.world, state.held, ignore=ignore, carried=state.carried())
 
     def ee_at(self, q: Sequence[float]) -> Pose:
         """The end effector's world pose at configuration ``q`` (which it leaves set)."""
@@ -176,7 +176,7 @@ class Arm:
                            resolution=self.resolution)
         if not plan.solved:
             return ()
-        strict = CollisionChecker(self.world, state.held)
+        strict = CollisionChecker(self.world, state.held, carried=state.carried())
         hit: dict[str, None] = {}
         for q in interpolate(plan.path, self.resolution):
             for name in sorted(strict.colliding_bodies(q)):

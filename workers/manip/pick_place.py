@@ -5,6 +5,10 @@ The abstract side (schemas, argument roles, outcomes, domain sizes, parameters) 
 ``place(obj, pose, traj)`` into motions, in the world cached for the problem, with the
 toolkit's :class:`~workers.manip.arm.Arm`.
 
+Objects resting on the one picked (glasses on a tray, ``ConcreteState.resting``) ride along
+while it is held (collision-checked with it, placements refused where they would penetrate
+something) and are free again where it is put down.
+
 **pick** — for each grasp the ``grasps`` hook yields (default :func:`.grasps.default_grasps`):
 IK for the grasp and for the pre-grasp pose ``approach_distance`` back along the approach, a
 planned motion from the current configuration to the pre-grasp, the straight approach to the
@@ -23,7 +27,8 @@ in the same configuration and equal nodes merge). Successor ``ok``: the object f
 released, or, with a ``snap`` hook, exactly at the pose the hook gives for the action and the
 placement sample (the target the sample aims at) when the release is within :data:`SNAP_POSITION_TOL` and :data:`SNAP_ANGLE_TOL` of it (a
 candidate further off is refused), so that the states after placing at a target are equal
-whichever placement sample got there, and merge.
+whichever placement sample got there, and merge. With a ``rests_on`` hook naming a movable
+body for the action, the object rests on it from then on, at its pose in that body's frame.
 
 **Failure facts.** When a candidate fails because a configuration or motion is in collision, the
 refiner plans the same motion again with every free movable body ignored, and reports
@@ -37,7 +42,7 @@ from __future__ import annotations
 import logging
 import random
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from common import pick_place as spec
@@ -72,6 +77,9 @@ PlacementSampler = Callable[[ActionRef, ConcreteState, Shape, random.Random], It
 """``placements(action, state, shape, rng)``: the object poses a place tries, in order."""
 Snap = Callable[[ActionRef, Pose], Pose]
 """``snap(action, placement)``: the pose a place records its object at (module docstring)."""
+Support = Callable[[ActionRef], str | None]
+"""``rests_on(action)``: the movable body a place puts its object on (a glass onto a tray), so
+that it rests on it from then on and moves with it; ``None``: on nothing that moves."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,6 +93,7 @@ class _Setting:
     opening: float
     return_home: bool
     snap: Snap | None
+    rests_on: Support | None = None
 
     @property
     def world(self) -> World:
@@ -129,15 +138,12 @@ def _robot_xy(setting: _Setting, state: ConcreteState) -> tuple[float, float]:
 
 def _pick_successors(setting: _Setting, state: ConcreteState, q_end,
                      held: HeldObject) -> dict[str, ConcreteState]:
-    """Successor of each pick outcome: ``ok`` holds the object, ``crushed`` also sets its flag."""
-    robot = setting.arm.config(q_end)
-    objects = tuple((n, pose) for n, pose in state.objects if n != held.name)
+    """Successor of each pick outcome: ``ok`` holds the object (what rests on it riding along),
+    ``crushed`` also sets its flag."""
+    ok = state.picked(held.name, held.grasp, setting.arm.config(q_end))
     crushed_flag = spec.CRUSHED_FLAG.format(can=held.name)
     flags = tuple((n, v) for n, v in state.flags if n != crushed_flag) + ((crushed_flag, True),)
-    return {
-        "ok": ConcreteState(robot, objects, held, state.flags),
-        "crushed": ConcreteState(robot, objects, held, flags),
-    }
+    return {"ok": ok, "crushed": replace(ok, flags=flags)}
 
 
 def _try_pick(setting: _Setting, state: ConcreteState, role: dict[str, str],
@@ -168,10 +174,7 @@ def _try_pick(setting: _Setting, state: ConcreteState, role: dict[str, str],
     # The grasp as it is: the object's pose in the end effector's frame at the grasp.
     ee = arm.ee_at(q_grasp)
     held = HeldObject(obj, grasp_from_poses(ee, obj_pose))
-    holding = ConcreteState(arm.config(q_grasp),
-                            tuple((n, pose) for n, pose in state.objects if n != obj),
-                            held, state.flags)
-    carry = arm.checker(holding)
+    carry = arm.checker(state.picked(obj, held.grasp, arm.config(q_grasp)))
     lift = arm.ik(shifted(ee, (0.0, 0.0, 1.0), params.lift_height), carry, rng, ctx, q_grasp,
                   attempts=2)
     if not lift.solved or not arm.straight(q_grasp, lift.config, carry):
@@ -215,7 +218,7 @@ def _try_place(setting: _Setting, state: ConcreteState, action: ActionRef,
                ctx: RefineContext) -> Attempt | Failure:
     """One place candidate for ``placement`` (see the module docstring)."""
     arm, params = setting.arm, setting.params
-    obj, traj = role["can"], role["traj"]
+    traj = role["traj"]
     held = state.held
     assert held is not None
     q0 = arm.vector(state)
@@ -247,8 +250,10 @@ def _try_place(setting: _Setting, state: ConcreteState, action: ActionRef,
         dp, da = pose_error(released, rests)
         if dp > SNAP_POSITION_TOL or da > SNAP_ANGLE_TOL:
             return Failure((), f"released {dp * 1000:.1f} mm / {da:.4f} rad off the target")
-    after = ConcreteState(arm.config(q_place), state.objects + ((obj, rests),), None,
-                          state.flags)
+    support = None if setting.rests_on is None else setting.rests_on(action)
+    on = None if support is None else (support, multiply(invert(state.object_pose(support)),
+                                                         rests))
+    after = state.released(rests, arm.config(q_place), on)
     free = arm.checker(after)
     if not arm.straight(q_place, q_above, free):
         return Failure((), "cannot retreat from the placement")
@@ -261,8 +266,7 @@ def _try_place(setting: _Setting, state: ConcreteState, action: ActionRef,
         segments = segments[:1] + (Segment((q_place,) + home, None),)
         q_end = home[-1]
     values = ((role["pose"], tuple(rests.to_list())),)
-    successor = ConcreteState(arm.config(q_end), after.objects, None, state.flags)
-    return segments, values, {"ok": successor}
+    return segments, values, {"ok": replace(after, robot=arm.config(q_end))}
 
 
 def default_placements(params: PickPlaceParams) -> PlacementSampler:
@@ -290,9 +294,13 @@ def _generate_place(setting: _Setting, state: ConcreteState, action: ActionRef,
         occupied: dict[str, int] = {}
         placement, drawn = None, 0
         set_state(setting.world, state)
+        riders = state.carried()
         for _, pose in zip(range(PLACEMENT_TRIES), samples):
             drawn += 1
             hit = bodies_penetrated(setting.world, obj, pose)
+            for name, rel in riders:
+                hit += [n for n in bodies_penetrated(setting.world, name, pose.compose(rel))
+                        if n != obj and n not in dict(riders)]
             if not hit:
                 placement = pose
                 break
@@ -318,14 +326,15 @@ def _generate_place(setting: _Setting, state: ConcreteState, action: ActionRef,
 def make_refiners(world: World, params: Mapping[str, Any], *,
                   grasps: GraspSampler | None = None,
                   placements: PlacementSampler | None = None,
-                  return_home: bool = False, snap: Snap | None = None
-                  ) -> dict[str, ActionRefiner]:
+                  return_home: bool = False, snap: Snap | None = None,
+                  rests_on: Support | None = None) -> dict[str, ActionRefiner]:
     """The pick and place refiners for ``world``, with :class:`PickPlaceParams` ``params``.
 
     A domain may pass its own ``grasps`` (default: by the object's shape) and ``placements``
-    (default: anywhere in the pose symbol's region); ``return_home`` and ``snap`` (given the
-    toolkit's ``place`` action and the placement sample) are the place options of the module docstring. Outcome names they know: pick ``ok`` and ``crushed`` (the
-    object held, and flagged crushed), place ``ok``."""
+    (default: anywhere in the pose symbol's region); ``return_home``, ``snap`` (given the
+    toolkit's ``place`` action and the placement sample) and ``rests_on`` (given the action)
+    are the place options of the module docstring. Outcome names they know: pick ``ok`` and
+    ``crushed`` (the object held, and flagged crushed), place ``ok``."""
     pp = PickPlaceParams.from_plain(params)
     opening = gripper_opening(world)
 
@@ -333,7 +342,8 @@ def make_refiners(world: World, params: Mapping[str, Any], *,
         return default_grasps(action, pose, shape, robot_xy, rng, opening)
 
     setting = _Setting(Arm.of(world), pp, grasps or shape_grasps,
-                       placements or default_placements(pp), opening, return_home, snap)
+                       placements or default_placements(pp), opening, return_home, snap,
+                       rests_on)
 
     def pick(state, action, outcomes, ctx):
         return _generate_pick(setting, state, action, ctx, outcomes)
