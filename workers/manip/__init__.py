@@ -9,5 +9,7 @@
 - :mod:`.placements`: placement generators: anywhere in a region, at a target pose within a
   tolerance, into slots;
 - :mod:`.pick_place`: the pick and place refiners built on them, with ``grasps=`` and
-  ``placements=`` hooks for a domain's own generators.
+  ``placements=`` hooks for a domain's own generators (and what rests on a picked object, a
+  glass on a tray, riding along);
+- :mod:`.drive`: a mobile arm's base driven between poses with the arm tucked.
 """
