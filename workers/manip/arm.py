@@ -7,7 +7,8 @@ resolution and re-checks every final motion at :data:`FINE_RESOLUTION`, the reso
 - :meth:`Arm.checker`: load a concrete state and get a collision checker with its attachment;
 - :meth:`Arm.ik`: IK for an end-effector pose within :data:`IK_TIME` and the job's deadline,
   the base kept where the start configuration has it;
-- :meth:`Arm.plan`: an OMPL motion valid at the fine resolution, or ``None``;
+- :meth:`Arm.plan`: an OMPL motion valid at the fine resolution, or ``None``; a mobile arm's
+  base stays where it is (the arm moves alone; driving is :mod:`workers.manip.drive`'s);
 - :meth:`Arm.straight`: whether the joint-space straight line between two configurations is;
 - :meth:`Arm.cartesian`: waypoints moving the end effector straight along a world direction
   (orientation kept), each an IK solution seeded from the previous one;
@@ -119,15 +120,29 @@ class Arm:
 
     def plan(self, q_from: Sequence[float], q_to: Sequence[float], checker: CollisionChecker,
              rng: random.Random, ctx: RefineContext) -> Path | None:
-        """A planned path ``q_from -> q_to`` valid at the fine resolution, or ``None``."""
+        """A planned path ``q_from -> q_to`` valid at the fine resolution, or ``None``. The base
+        coordinates of a mobile arm stay at ``q_from``'s (``q_to`` must share them)."""
         budget = ctx.motion_budget()
         if budget <= 0:
             return None
-        plan = plan_motion(q_from, q_to, checker.is_valid, self.limits, max_time=budget,
-                           seed=rng.randrange(2**31), resolution=self.resolution)
-        if not plan.solved or not self.path_is_valid(plan.path, checker):
+        plan = self._plan(q_from, q_to, checker.is_valid, budget, rng.randrange(2**31))
+        if plan is None or not self.path_is_valid(plan, checker):
             return None
-        return tuple(plan.path)
+        return plan
+
+    def _plan(self, q_from: Sequence[float], q_to: Sequence[float], is_valid, budget: float,
+              seed: int) -> Path | None:
+        """OMPL in the arm's joints alone, the base (if any) held at ``q_from``'s."""
+        n = self.world.robot.spec.base_dims
+        base = tuple(q_from[:n])
+        if tuple(q_to[:n]) != base:
+            raise ValueError("an arm motion keeps the base where it is")
+        valid = is_valid if not n else (lambda q: is_valid(base + tuple(q)))
+        plan = plan_motion(q_from[n:], q_to[n:], valid, self.limits[n:], max_time=budget,
+                           seed=seed, resolution=self.resolution[n:])
+        if not plan.solved:
+            return None
+        return tuple(base + tuple(q) for q in plan.path)
 
     def cartesian(self, checker: CollisionChecker, q_start: Sequence[float],
                   direction: Sequence[float], distance: float, rng: random.Random,
@@ -171,14 +186,13 @@ class Arm:
             q_goal = ik.config
         else:
             q_goal = tuple(goal)
-        plan = plan_motion(q_from, q_goal, relaxed.is_valid, self.limits,
-                           max_time=max(ctx.motion_budget(), 1e-3), seed=rng.randrange(2**31),
-                           resolution=self.resolution)
-        if not plan.solved:
+        path = self._plan(q_from, q_goal, relaxed.is_valid, max(ctx.motion_budget(), 1e-3),
+                          rng.randrange(2**31))
+        if path is None:
             return ()
         strict = CollisionChecker(self.world, state.held, carried=state.carried())
         hit: dict[str, None] = {}
-        for q in interpolate(plan.path, self.resolution):
+        for q in interpolate(path, self.resolution):
             for name in sorted(strict.colliding_bodies(q)):
                 hit[name] = None
         return tuple(n for n in hit if n in movables and n not in exclude)
