@@ -146,6 +146,10 @@ class RobotSpec:
     def __post_init__(self) -> None:
         if (self.urdf is None) == (self.shape is None):
             raise ValueError("a robot is either a URDF or a primitive shape")
+        if self.urdf is not None and not isinstance(self.urdf, Urdf):
+            kind = type(self.urdf).__name__.lower()
+            raise ValueError(f"a robot's urdf must be a {{\"type\": \"urdf\", ...}} reference, "
+                             f"not a {kind}")
         expected = {"fixed": 0, "mobile": 3, "flying": 4}[self.kind]
         if len(self.base_limits) != expected:
             raise ValueError(f"a {self.kind} robot needs {expected} base limits")

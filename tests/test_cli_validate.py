@@ -115,6 +115,19 @@ def test_render_of_a_missing_branch_is_bad_input(policy_file, tmp_path):
     assert "Traceback" not in run.stderr
 
 
+def test_a_robot_urdf_that_is_another_shape_is_bad_input(policy_file, tmp_path):
+    """A box where the robot's URDF reference should be: a one-line error naming the field,
+    exit code 2 (it reached PyBullet's loader as an object without a path, a traceback)."""
+    data = json.loads(policy_file.read_text())
+    data["scene"]["robot"]["urdf"] = {"type": "box", "half_extents": [0.1, 0.1, 0.1]}
+    bad = tmp_path / "robot-box.json"
+    bad.write_text(json.dumps(data))
+    run = _stamp("validate", str(bad))
+    assert run.returncode == 2, run.stderr
+    assert run.stderr.strip() == (f"error: {bad}: scene.robot: malformed (a robot's urdf must be "
+                                  'a {"type": "urdf", ...} reference, not a box)')
+
+
 def _tampered(policy_file, tmp_path, change, name="bad.json", raw=None):
     data = json.loads(policy_file.read_text())
     change(data)
