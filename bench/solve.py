@@ -20,6 +20,8 @@ joining it, real PyBullet and OMPL. Sections (``--sections``, default all):
   clear-delicate-8 the tree is four times wider for a first path a third longer. On the
   pick-a-target problems the tree has two to four paths and the serial discovery of
   obstructions dominates, so the order hardly matters there.
+- **keva**: Keva towers of n = 6, 12 and 24 planks (2^(n-1) paths): time and refined actions,
+  which merging equal nodes keeps at about 4 n (``bench/keva.py`` has every structure);
 - **scaling**: refinement throughput (refined actions per second) with 1 and with 2 workers on
   the same batch of jobs (RTL paths of a solved policy, refined again from the root with fresh
   seeds), submitted through the coordinator's worker pool so that workers never wait for work;
@@ -29,7 +31,7 @@ joining it, real PyBullet and OMPL. Sections (``--sections``, default all):
 Output: the tables on stdout, ``bench/results/solve.md``, ``solve.json`` (every run) and
 ``solve.png`` (coverage over time for every order, with matplotlib).
 
-Usage: ``python bench/solve.py [--runs 5] [--workers 2] [--sections solve,order,scaling]``
+Usage: ``python bench/solve.py [--runs 5] [--workers 2] [--sections solve,order,scaling,keva]``
 """
 
 from __future__ import annotations
@@ -312,6 +314,25 @@ def section_scaling(args) -> tuple[list[dict], str]:
     return rows + [r.__dict__ for r in solves] + [base.__dict__], "\n".join(lines)
 
 
+KEVA_SIZES = (("tower-12", {"planks": "6"}, 6), ("tower-12", {}, 12), ("tower-24", {}, 24))
+"""The Keva towers of the keva section: n = 6, 12 and 24 planks (``bench/keva.py`` has all)."""
+
+
+def section_keva(args) -> tuple[list[Run], str]:
+    runs = []
+    lines = ["| planks | paths | runs | solved | median time_s | median refined actions | 4 n |",
+             "|---|---|---|---|---|---|---|"]
+    for problem, overrides, n in KEVA_SIZES:
+        rs = [solve_once("keva", "keva", problem, overrides, seed, args.workers, "pc",
+                         args.time_limit)[0] for seed in range(1, args.runs + 1)]
+        runs += rs
+        solved = [r for r in rs if r.status == "solved"]
+        lines.append(f"| {n} | {2 ** (n - 1):,} | {len(rs)} | {len(solved)} | "
+                     f"{fmt(median([r.time_s for r in solved]))} | "
+                     f"{fmt(median([r.refined_actions for r in rs]), 0)} | {4 * n} |")
+    return runs, "\n".join(lines)
+
+
 COLORS = {"pc/sum": "tab:blue", "pc/product": "tab:green", "random": "tab:orange"}
 
 
@@ -346,7 +367,7 @@ def main(argv=None) -> int:
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--time-limit", type=float, default=120.0)
-    parser.add_argument("--sections", default="solve,order,scaling")
+    parser.add_argument("--sections", default="solve,order,scaling,keva")
     parser.add_argument("--order-problems", default="clear-delicate-6,clear-delicate-8",
                         help="comma-separated problems of the order section")
     parser.add_argument("--scaling-problem", default="clear-delicate-6")
@@ -368,7 +389,7 @@ def main(argv=None) -> int:
                   f"{meta['date']}, {args.runs} runs per cell, medians.\n")
     order_runs: list[Run] = []
     for name, fn in (("solve", section_solve), ("order", section_order),
-                     ("scaling", section_scaling)):
+                     ("scaling", section_scaling), ("keva", section_keva)):
         if name not in sections:
             continue
         rows, table = fn(args)
