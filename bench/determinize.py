@@ -65,27 +65,38 @@ def plan(task, start: int, max_states: int = 200_000) -> list[int] | None:
 
 def replanner_goal_probability(task, start: int) -> tuple[float, list[str]]:
     """The most-likely replanner's exact goal probability, and its plan from ``start``."""
-    memo: dict[int, float] = {}
+    probability, _, first = replanner_values(task, start)
+    return probability, first
+
+
+def replanner_values(task, start: int) -> tuple[float, float, list[str]]:
+    """The most-likely replanner's exact goal probability and expected cost (the cost it pays
+    until it reaches the goal or is stuck), and its first plan from ``start``."""
+    memo: dict[int, tuple[float, float]] = {}
     first: list[int] = []
 
-    def value(state: int, depth: int = 0) -> float:
+    def value(state: int, depth: int = 0) -> tuple[float, float]:
         if task.is_goal(state):
-            return 1.0
+            return 1.0, 0.0
         if state in memo or depth > 200:
-            return memo.get(state, 0.0)
-        memo[state] = 0.0  # a state met again on its own path: no progress
+            return memo.get(state, (0.0, 0.0))
+        memo[state] = (0.0, 0.0)  # a state met again on its own path: no progress
         actions = plan(task, state)
         if not actions:
-            return 0.0
+            return 0.0, 0.0
         if depth == 0:
             first.extend(actions)
-        total = sum(p * value(nxt, depth + 1)
-                    for p, nxt in task.transition(actions[0], state).successors)
-        memo[state] = total
-        return total
+        transition = task.transition(actions[0], state)
+        goal, cost = 0.0, transition.cost
+        for p, nxt in transition.successors:
+            g, c = value(nxt, depth + 1)
+            goal += p * g
+            cost += p * c
+        memo[state] = (goal, cost)
+        return goal, cost
 
-    probability = value(start)
-    return probability, [task.actions[a].name for a in first]
+    probability, cost = value(start)
+    return probability, cost, [task.actions[a].name for a in first]
 
 
 def main(argv=None) -> int:
