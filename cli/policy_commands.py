@@ -81,13 +81,9 @@ def _cmd_render(args: argparse.Namespace) -> int:
         from workers.quiet_import import import_pybullet
 
         import_pybullet()
-        from workers.render import (
-            Camera,
-            RenderError,
-            branch_path,
-            default_camera,
-            render_branch,
-        )
+        from workers.render import render_branch
+        from workers.render_camera import Camera, default_camera
+        from workers.render_frames import RenderError, branch_path
         from workers.replay import SceneLoadError
     except ImportError as exc:
         return _worker_import_error("render", exc)

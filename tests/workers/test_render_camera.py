@@ -22,16 +22,16 @@ import numpy as np
 import pytest
 
 from common.policy_file import policy_from_plain
-from workers.render import (
+from workers.render import render_branch
+from workers.render_camera import (
     FILL,
     Camera,
-    branch_path,
     branch_touches,
     camera_for_box,
     camera_matrices,
     default_camera,
-    render_branch,
 )
+from workers.render_frames import branch_path
 from workers.replay import load_replay_world
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -8,7 +8,9 @@ from common.pick_place import example_problem
 from common.policy_file import policy_from_path
 from common.refinement import Budget, RefinementJob
 from workers.refine_path import refine_path
-from workers.render import Camera, RenderError, render_branch
+from workers.render import render_branch
+from workers.render_camera import Camera
+from workers.render_frames import RenderError
 from workers.world_cache import WorldCache
 
 SMALL = Camera(width=64, height=48)
