@@ -200,30 +200,31 @@ def _outcome_to_plain(o: PolicyOutcome) -> dict:
     return data
 
 
+def node_to_plain(n: PolicyNode) -> dict:
+    """The JSON object of one node, as the file has it (``nodes[i]``)."""
+    edge = None
+    if n.edge is not None:
+        e = n.edge
+        edge = {
+            "action": e.action.to_plain(),
+            "name": e.action.name,
+            "refined": e.refined,
+            "values": [[k, _value_to_plain(v)] for k, v in e.values],
+            "segments": [s.to_plain() for s in e.segments],
+            "outcomes": [_outcome_to_plain(o) for o in e.outcomes],
+        }
+    return {
+        "id": n.id,
+        "atoms": None if n.atoms is None else list(n.atoms),
+        "state": None if n.state is None else n.state.to_plain(),
+        "leaf": n.leaf,
+        "edge": edge,
+    }
+
+
 def policy_to_plain(policy: PolicyFile) -> dict:
     """The JSON object of ``policy`` (see ``docs/policy-format.md``)."""
-    nodes = []
-    for n in policy.nodes:
-        edge = None
-        if n.edge is not None:
-            e = n.edge
-            edge = {
-                "action": e.action.to_plain(),
-                "name": e.action.name,
-                "refined": e.refined,
-                "values": [[k, _value_to_plain(v)] for k, v in e.values],
-                "segments": [s.to_plain() for s in e.segments],
-                "outcomes": [_outcome_to_plain(o) for o in e.outcomes],
-            }
-        nodes.append(
-            {
-                "id": n.id,
-                "atoms": None if n.atoms is None else list(n.atoms),
-                "state": None if n.state is None else n.state.to_plain(),
-                "leaf": n.leaf,
-                "edge": edge,
-            }
-        )
+    nodes = [node_to_plain(n) for n in policy.nodes]
     return {
         "format": FORMAT,
         "problem": dict(policy.problem),

@@ -11,10 +11,29 @@ coverage as its ``covered_probability``.
 from __future__ import annotations
 
 from common.policy_file import PolicyEdge, PolicyFile, PolicyNode, PolicyOutcome
+from coordinator.policy_dag import DagNode
 from coordinator.solve_state import SolveState
 
 LEAF_OF_KIND = {"goal": "goal", "dead_end": "dead_end", "cutoff": "cutoff",
                 "frontier": "open", "replanning": "open", "failed": "open"}
+
+
+def policy_node(solve: SolveState, n: DagNode) -> PolicyNode:
+    """DAG node ``n`` of ``solve`` as a policy-file node: its state and atoms, and its refined
+    edge or its leaf kind (``open`` where its action is not refined yet)."""
+    assert solve.model is not None
+    atoms = tuple(sorted(solve.model.task.atoms_of(n.abstract)))
+    if n.edge is None:
+        return PolicyNode(n.id, n.concrete, atoms, LEAF_OF_KIND[n.kind])  # type: ignore[arg-type]
+    conc = n.edge.concretization
+    effects = {o.name: o.effect for o in solve.instance.outcomes(conc.action)}
+    outcomes = tuple(
+        PolicyOutcome(o.name, o.probability, effects[o.name], child.id,
+                      conc.outcome(o.name).segments)
+        for o, child in n.edge.children
+    )
+    edge = PolicyEdge(conc.action, True, conc.values, conc.segments, outcomes)
+    return PolicyNode(n.id, n.concrete, atoms, None, edge)
 
 
 def policy_file(solve: SolveState) -> PolicyFile:
@@ -22,22 +41,7 @@ def policy_file(solve: SolveState) -> PolicyFile:
     before the root plan (there is no policy yet)."""
     if solve.dag is None or solve.model is None:
         raise ValueError(f"no policy yet (the solve is {solve.status})")
-    task = solve.model.task
-    nodes = []
-    for n in solve.dag.nodes:
-        atoms = tuple(sorted(task.atoms_of(n.abstract)))
-        if n.edge is None:
-            nodes.append(PolicyNode(n.id, n.concrete, atoms, LEAF_OF_KIND[n.kind]))  # type: ignore[arg-type]
-            continue
-        conc = n.edge.concretization
-        effects = {o.name: o.effect for o in solve.instance.outcomes(conc.action)}
-        outcomes = tuple(
-            PolicyOutcome(o.name, o.probability, effects[o.name], child.id,
-                          conc.outcome(o.name).segments)
-            for o, child in n.edge.children
-        )
-        edge = PolicyEdge(conc.action, True, conc.values, conc.segments, outcomes)
-        nodes.append(PolicyNode(n.id, n.concrete, atoms, None, edge))
+    nodes = [policy_node(solve, n) for n in solve.dag.nodes]
     summary = solve.summary()
     stats = tuple((k, summary[k]) for k in (
         "status", "coverage", "goal_probability", "refined_paths", "total_paths", "prg_nodes",

@@ -98,6 +98,9 @@ class SolveState:
         self._coverage = 0.0
         self._totals: DagTotals | None = None
         self._published: tuple | None = None
+        self.focus: frozenset[int] | None = None
+        """DAG nodes robots are executing at (``coordinator.service.executions``): while set,
+        only frontier nodes below them get jobs; ``None``: the whole policy is refined."""
 
     # -- life cycle -----------------------------------------------------------------------------
 
@@ -183,7 +186,8 @@ class SolveState:
         t = self.totals()
         target = min(self.options.target_coverage, t.goal_probability)
         open_work = bool(self.leases) or self.planner.pending > 0 or bool(self._deferred)
-        schedulable = any(True for _ in self._candidates())
+        # The whole policy counts: a focus holds other branches back, it does not drop them.
+        schedulable = any(True for _ in self._candidates(focused=False))
         if self._coverage >= t.goal_probability - COVERAGE_TOL and not open_work and (
             not schedulable
         ):
@@ -275,16 +279,34 @@ class SolveState:
 
     # -- jobs -----------------------------------------------------------------------------------
 
-    def _candidates(self) -> Iterator[DagNode]:
-        """Unleased frontier nodes that can still reach the goal (in no particular order)."""
+    def _candidates(self, focused: bool = True) -> Iterator[DagNode]:
+        """Unleased frontier nodes that can still reach the goal (in no particular order); with
+        ``focused`` and a :attr:`focus`, only those below a focus node."""
         assert self.dag is not None
+        below = self._below_focus() if focused and self.focus is not None else None
         for node in self.dag.frontier():
+            if below is not None and node.id not in below:
+                continue
             if node.lease is None and self.dag.value(node, self._frontier_value)[0] > 0.0:
                 yield node
 
+    def _below_focus(self) -> set[int]:
+        """The DAG nodes reachable from a focus node through refined edges (those included)."""
+        assert self.dag is not None and self.focus is not None
+        nodes = self.dag.nodes
+        seen = {i for i in self.focus if 0 <= i < len(nodes)}
+        stack = list(seen)
+        while stack:
+            edge = nodes[stack.pop()].edge
+            for _, child in edge.children if edge is not None else ():
+                if child.id not in seen:
+                    seen.add(child.id)
+                    stack.append(child.id)
+        return seen
+
     def demand(self, limit: int | None = None) -> int:
         """How many jobs this solve could use now (one per unleased frontier node that can
-        still reach the goal), counted up to ``limit``."""
+        still reach the goal, below the focus if there is one), counted up to ``limit``."""
         if not self.refining:
             return 0
         return sum(1 for _ in itertools.islice(self._candidates(), limit))

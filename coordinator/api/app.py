@@ -18,7 +18,7 @@ from fastapi.staticfiles import StaticFiles
 
 from coordinator.api.deps import require_token
 from coordinator.api.limits import MAX_BODY_BYTES, BodySizeLimit
-from coordinator.api.routers import domains, health, problems, workers
+from coordinator.api.routers import domains, executions, health, problems, workers
 from coordinator.service.runtime import Service, Unavailable
 
 DASHBOARD = Path(__file__).resolve().parent / "dashboard"
@@ -38,7 +38,7 @@ def create_app(service: Service, token: str | None = None,
     app.state.token = token
     app.add_middleware(BodySizeLimit, limit=max_body)
     secured = [Depends(require_token)]
-    for router in (problems.router, workers.router, domains.router):
+    for router in (problems.router, executions.router, workers.router, domains.router):
         app.include_router(router, prefix="/v1", dependencies=secured)
     app.include_router(health.router)
 

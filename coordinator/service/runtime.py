@@ -22,9 +22,10 @@ from pathlib import Path
 from typing import Any
 
 from common.link_security import NO_SECURITY, LinkSecurity
-from common.policy_file import policy_to_plain
+from common.policy_file import policy_from_plain, policy_to_plain
 from coordinator.policy_export import policy_file
 from coordinator.scheduler import Scheduler
+from coordinator.service import executions as ex
 from coordinator.service.hub import ProblemHub
 from coordinator.service.requests import RequestError, Solvable, instantiate
 from coordinator.store import ProblemStore
@@ -45,6 +46,10 @@ class Conflict(RuntimeError):
 
 class Unavailable(RuntimeError):
     """The scheduler's thread did not answer in time (it is stuck or stopping)."""
+
+
+POLL_S = 0.05
+"""How often a waiting execution looks whether it may go on."""
 
 
 @dataclass(frozen=True)
@@ -76,6 +81,7 @@ class Service:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._scenes: dict[str, dict[str, Any]] = {}
+        self.executions = ex.Executions()
 
     # -- life cycle -----------------------------------------------------------------------------
 
@@ -252,3 +258,61 @@ class Service:
                 raise Conflict(f"problem {problem_id}: its scene cannot be rebuilt: {exc}")
             self._scenes[problem_id] = scene
         return scene
+
+    # -- executions (``coordinator.service.executions``) -----------------------------------------
+
+    def open_execution(self, problem_id: str, start_at: float, whole_policy: bool
+                       ) -> dict[str, Any]:
+        """A new execution of a problem's policy (:class:`Conflict` when it has none and will
+        have none: it ended without one)."""
+        assert self.hub is not None and self.store is not None
+        record = self.hub.get(problem_id)
+        if record is None:
+            raise NotFound(problem_id)
+        state, policy = record.state, None
+        if state is None:
+            stored = self.store.policy(problem_id) if record.stored and record.has_policy else None
+            if stored is None:
+                raise Conflict(f"problem {problem_id} has no policy to execute ({record.status})")
+            policy = policy_from_plain(json.loads(stored), f"problem {problem_id}")
+        execution = self.executions.open(problem_id, start_at, whole_policy, state, policy)
+        return execution.to_plain()
+
+    def execution(self, eid: str) -> ex.Execution:
+        execution = self.executions.get(eid)
+        if execution is None:
+            raise NotFound(eid)
+        return execution
+
+    def _on_policy(self, execution: ex.Execution, fn):
+        """``fn()`` where the execution's policy may be read: in the scheduler's thread while
+        its solve runs (then its problem's focus is set again), here once it has ended."""
+        state = execution.state
+        if state is None or state.finished:
+            return fn()
+
+        def run():
+            result = fn()
+            state.focus = ex.focus_of(self.executions.of_problem(execution.problem))
+            return result
+
+        return self._call(run)
+
+    def execution_next(self, eid: str, wait: float) -> dict[str, Any]:
+        """The execution's next step, waiting up to ``wait`` seconds while it is ``waiting``."""
+        execution = self.execution(eid)
+        deadline = time.monotonic() + wait
+        with execution.lock:
+            while True:
+                answer = self._on_policy(execution, lambda: ex.step(execution))
+                if answer["status"] != "waiting" or time.monotonic() >= deadline:
+                    return answer
+                time.sleep(POLL_S)
+
+    def execution_observe(self, eid: str, outcome: str, wait: float) -> dict[str, Any]:
+        """Report the outcome the robot observed (``ex.ExecutionError`` if the execution cannot
+        take it); the next step from where it leads."""
+        execution = self.execution(eid)
+        with execution.lock:
+            self._on_policy(execution, lambda: ex.observe(execution, outcome))
+        return self.execution_next(eid, wait)

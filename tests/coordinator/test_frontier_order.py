@@ -200,3 +200,53 @@ def test_facts_the_abstraction_refuses_count_a_failed_try_and_nothing_else(fact,
     assert origins(dispatcher) == ["s", "b", "c", "a", "b"]
     assert any("cannot hold" in r.getMessage() and fact in r.getMessage()
                for r in caplog.records)
+
+
+def _until_planned(solve, timeout=20.0):
+    import time
+
+    deadline = time.monotonic() + timeout
+    while solve.dag is None and time.monotonic() < deadline:
+        solve.step()
+        time.sleep(0.005)
+    assert solve.dag is not None
+
+
+def _answer(solve, jobs):
+    from coordinator.events import JobDone
+    from tests.coordinator.toy import fake_refine
+
+    solve.step([JobDone("w0", fake_refine(job, lambda action, n: None, {})) for job in jobs])
+
+
+def test_a_focus_gives_jobs_only_below_it_and_holds_the_rest_back_without_ending():
+    """After the root job (s -> r -> g), the frontier is a, b and c. With the focus on c (a
+    robot there), the only job is c's, though p/c would pick b first; once c is refined there
+    is no job to give, and the solve does not end (a and b are only held back); without the
+    focus a and b get theirs, in p/c order (b, then a), and the solve ends solved."""
+    from coordinator.solve_state import SolveState
+    from coordinator.solve_types import SolveOptions
+    from tests.coordinator.toy import atoms_of
+
+    solve = SolveState(fan(), SolveOptions(time_limit=20.0, explore=0.0))
+    solve.start()
+    _until_planned(solve)
+    root_jobs = solve.jobs(1)
+    assert [j.steps[0].action.schema for j in root_jobs] == ["spin"]
+    _answer(solve, root_jobs)
+    at = {next(a for a in atoms_of(n.concrete) if a.startswith("(at ")): n.id
+          for n in solve.dag.nodes if n.kind == "frontier"}
+    assert set(at) == {"(at a)", "(at b)", "(at c)"}
+    solve.focus = frozenset({at["(at c)"]})
+    focused = solve.jobs(4)
+    assert [j.steps[0].action.args[0] for j in focused] == ["c"]
+    _answer(solve, focused)
+    assert solve.jobs(4) == [] and solve.demand() == 0
+    solve.step()
+    assert solve.status == "running"
+    solve.focus = None
+    rest = solve.jobs(4)
+    assert [j.steps[0].action.args[0] for j in rest] == ["b", "a"]
+    _answer(solve, rest)
+    solve.step()
+    assert solve.status == "solved"
