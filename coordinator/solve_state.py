@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import math
 import random
 import time
 from collections.abc import Iterator, Sequence
@@ -100,7 +101,9 @@ class SolveState:
         self._published: tuple | None = None
         self.focus: frozenset[int] | None = None
         """DAG nodes robots are executing at (``coordinator.service.executions``): while set,
-        only frontier nodes below them get jobs; ``None``: the whole policy is refined."""
+        and until ``focus_expires`` (``time.monotonic()``), only frontier nodes below them get
+        jobs; ``None``: the whole policy is refined."""
+        self.focus_expires = math.inf
 
     # -- life cycle -----------------------------------------------------------------------------
 
@@ -283,7 +286,8 @@ class SolveState:
         """Unleased frontier nodes that can still reach the goal (in no particular order); with
         ``focused`` and a :attr:`focus`, only those below a focus node."""
         assert self.dag is not None
-        below = self._below_focus() if focused and self.focus is not None else None
+        focus = focused and self.focus is not None and time.monotonic() < self.focus_expires
+        below = self._below_focus() if focus else None
         for node in self.dag.frontier():
             if below is not None and node.id not in below:
                 continue

@@ -8,6 +8,11 @@ execution is at a node, its problem refines only what lies below the nodes its e
 at (:attr:`coordinator.solve_state.SolveState.focus`): the branches no robot can reach any more
 wait, unless an execution asks for the whole policy (``whole_policy``).
 
+``start_at`` is a fraction of the goal probability (the most the policy can ever cover: 0.9 in
+aircraft inspection, where the sensor may miss a fault every time): 0.6 starts once 60% of what
+can be covered is. An execution closed (``DELETE``), or not heard from for
+:data:`IDLE_S`, no longer holds its problem's refinement to its branch.
+
 The live policy is read in the scheduler's thread (the routes call through
 :meth:`coordinator.service.runtime.Service`); once the problem has ended, from its final
 policy (the solve's DAG kept by the execution, or the stored policy file).
@@ -23,8 +28,12 @@ from typing import Any
 from common.policy_file import PolicyFile, PolicyNode, node_to_plain
 from coordinator.policy_export import policy_node
 from coordinator.solve_state import SolveState
+from coordinator.solve_types import COVERAGE_TOL
 
 LEAVES = ("goal", "dead_end", "cutoff")
+IDLE_S = 300.0
+"""Seconds an execution may go without a request before its focus lapses (a robot that has
+gone away must not hold the refinement of the rest of the policy back)."""
 
 
 class ExecutionError(ValueError):
@@ -50,6 +59,8 @@ class Execution:
     waits: list[dict[str, Any]] = field(default_factory=list)
     waiting_since: float | None = None
     waiting_for: str | None = None
+    touched: float = field(default_factory=time.time)
+    """When a request last came for it."""
     state: SolveState | None = None
     policy: PolicyFile | None = None
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
@@ -91,8 +102,10 @@ class Executions:
 
 def focus_of(executions: list[Execution]) -> frozenset[int] | None:
     """The focus their problem's solve should have: the nodes of the executions at one, or
-    ``None`` (refine everything) when none is or one asks for the whole policy."""
-    live = [e for e in executions if e.status != "done"]
+    ``None`` (refine everything) when none is or one asks for the whole policy. Executions that
+    are done or idle for :data:`IDLE_S` do not count."""
+    now = time.time()
+    live = [e for e in executions if e.status != "done" and now - e.touched < IDLE_S]
     if not live or any(e.whole_policy for e in live):
         return None
     nodes = frozenset(e.node for e in live if e.node is not None)
@@ -113,11 +126,14 @@ def _root(execution: Execution) -> int | None:
     return None if dag is None else dag.root.id
 
 
-def _coverage(execution: Execution) -> float:
+def _coverage(execution: Execution) -> tuple[float, float]:
+    """The policy's coverage and goal probability."""
     if execution.policy is not None:
-        return float(dict(execution.policy.stats).get("coverage", 0.0))
+        stats = dict(execution.policy.stats)
+        return float(stats.get("coverage", 0.0)), float(stats.get("goal_probability", 1.0))
     assert execution.state is not None
-    return execution.state.snapshot().coverage
+    snap = execution.state.snapshot()
+    return snap.coverage, snap.goal_probability
 
 
 def step(execution: Execution, now: float | None = None) -> dict[str, Any]:
@@ -128,11 +144,12 @@ def step(execution: Execution, now: float | None = None) -> dict[str, Any]:
     if execution.status == "done":
         return _done(execution)
     if execution.node is None:
-        coverage = _coverage(execution)
+        coverage, goal = _coverage(execution)
         root = _root(execution)
-        if root is None or coverage < execution.start_at - 1e-12:
+        if root is None or goal <= 0.0 or coverage < execution.start_at * goal - COVERAGE_TOL:
             return _waiting(execution, root, now, "coverage", f"coverage {coverage:.3f} is "
-                            f"below start_at {execution.start_at:g}")
+                            f"below start_at {execution.start_at:g} of the goal probability "
+                            f"{goal:.3f}")
         execution.node = root
         execution.coverage_at_start = coverage
     node = _node(execution, execution.node)
@@ -152,6 +169,13 @@ def step(execution: Execution, now: float | None = None) -> dict[str, Any]:
             "outcomes": [{"name": o["name"], "probability": o["probability"],
                           "segments": o.get("segments", [])} for o in edge["outcomes"]],
             "state": plain["state"], "waited_s": waited}
+
+
+def close(execution: Execution, now: float | None = None) -> None:
+    """End the execution where it is (the robot stops): ``done`` with leaf ``closed``."""
+    now = time.time() if now is None else now
+    _end_wait(execution, now)
+    execution.status, execution.leaf = "done", execution.leaf or "closed"
 
 
 def observe(execution: Execution, outcome: str, now: float | None = None) -> None:

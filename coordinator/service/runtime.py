@@ -294,8 +294,10 @@ class Service:
         def run():
             result = fn()
             state.focus = ex.focus_of(self.executions.of_problem(execution.problem))
+            state.focus_expires = time.monotonic() + ex.IDLE_S
             return result
 
+        execution.touched = time.time()
         return self._call(run)
 
     def execution_next(self, eid: str, wait: float) -> dict[str, Any]:
@@ -308,6 +310,15 @@ class Service:
                 if answer["status"] != "waiting" or time.monotonic() >= deadline:
                     return answer
                 time.sleep(POLL_S)
+
+    def close_execution(self, eid: str) -> dict[str, Any]:
+        """End an execution (the robot stops); its problem's refinement is no longer held to
+        its branch. Closing one that has ended changes nothing."""
+        execution = self.execution(eid)
+        with execution.lock:
+            if execution.status != "done":
+                self._on_policy(execution, lambda: ex.close(execution))
+        return execution.to_plain()
 
     def execution_observe(self, eid: str, outcome: str, wait: float) -> dict[str, Any]:
         """Report the outcome the robot observed (``ex.ExecutionError`` if the execution cannot

@@ -250,3 +250,22 @@ def test_a_focus_gives_jobs_only_below_it_and_holds_the_rest_back_without_ending
     _answer(solve, rest)
     solve.step()
     assert solve.status == "solved"
+
+
+def test_a_focus_lapses_when_it_expires():
+    """The same frontier with the focus on c, but expired (a robot that went away): every
+    frontier node is a candidate again, b first by p/c."""
+    import time
+
+    from coordinator.solve_state import SolveState
+    from coordinator.solve_types import SolveOptions
+    from tests.coordinator.toy import atoms_of
+
+    solve = SolveState(fan(), SolveOptions(time_limit=20.0, explore=0.0))
+    solve.start()
+    _until_planned(solve)
+    _answer(solve, solve.jobs(1))
+    c = next(n.id for n in solve.dag.nodes
+             if n.kind == "frontier" and "(at c)" in atoms_of(n.concrete))
+    solve.focus, solve.focus_expires = frozenset({c}), time.monotonic() - 1.0
+    assert [j.steps[0].action.args[0] for j in solve.jobs(4)] == ["b", "c", "a"]

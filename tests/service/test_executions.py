@@ -105,5 +105,32 @@ def test_executions_on_a_finished_problem_and_bad_requests(tmp_path):
         assert server.get("/v1/executions/e999/next").status_code == 404
         assert server.post(f"/v1/problems/{problem}/executions",
                            json={"start_at": 0}).status_code == 422
+        # Closing one stops it where it is: nothing more to observe, closing again is harmless.
+        third = server.post(f"/v1/problems/{problem}/executions", json={}).json()["id"]
+        assert server.get(f"/v1/executions/{third}/next").json()["status"] == "act"
+        closed = server.delete(f"/v1/executions/{third}")
+        assert closed.status_code == 200 and closed.json()["status"] == "done"
+        assert closed.json()["leaf"] == "closed" and closed.json()["reached_goal"] is False
+        assert server.post(f"/v1/executions/{third}/observe",
+                           json={"outcome": "found"}).status_code == 409
+        assert server.delete(f"/v1/executions/{third}").json()["leaf"] == "closed"
+        assert server.delete("/v1/executions/e999").status_code == 404
         assert server.post(f"/v1/executions/{eids[0]}/observe",
                            json={"outcome": "ok", "extra": 1}).status_code == 422
+
+
+def test_start_at_is_a_share_of_what_can_be_covered(tmp_path):
+    """Aircraft-4's policy reaches the goal with probability below 0.9 (the sensor may miss
+    every time, 0.1; and drifts may use up the horizon): a robot asking to start at 1.0 starts
+    once all of what can be covered is."""
+    with Server(tmp_path / "stamp.db", workers=2) as server:
+        problem = server.submit(domain="aircraft_inspection", problem="aircraft-4", seed=1,
+                                time_limit=120)
+        eid = server.post(f"/v1/problems/{problem}/executions",
+                          json={"start_at": 1.0}).json()["id"]
+        step = server.get(f"/v1/executions/{eid}/next", params={"wait": 90})
+        assert step.status_code == 200 and step.json()["status"] == "act", step.text
+        start = server.get(f"/v1/executions/{eid}").json()["coverage_at_start"]
+        ended = server.wait_ended(problem)
+        assert ended["status"] == "solved" and 0.85 < ended["goal_probability"] < 0.9
+        assert start == pytest.approx(ended["goal_probability"], abs=1e-9)

@@ -29,7 +29,8 @@ class ExecutionCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     start_at: float = Field(default=0.6, gt=0.0, le=1.0,
-                            description="the coverage at which the robot starts acting")
+                            description="the robot starts acting once this fraction of the "
+                                        "goal probability is covered")
     whole_policy: bool = Field(default=False, description="refine every branch while this "
                                "execution runs, not only those below where it is")
 
@@ -109,3 +110,12 @@ def observe(eid: str, body: Observation, service: ServiceDep, response: Response
         raise _missing("Execution", eid) from None
     except ExecutionError as exc:
         raise HTTPException(status.HTTP_409_CONFLICT, detail=str(exc)) from None
+
+
+@router.delete("/executions/{eid}", responses={404: {"description": "no such execution"}})
+def close_execution(eid: str, service: ServiceDep) -> dict[str, Any]:
+    """End the execution where it is (``leaf`` ``closed``): its problem is refined whole again."""
+    try:
+        return service.close_execution(eid)
+    except NotFound:
+        raise _missing("Execution", eid) from None
