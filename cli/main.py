@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from cli.arguments import non_negative_int, positive_float
 from cli.exit_codes import EXIT_CANCELLED
 from cli.client_commands import add_client_commands
+from cli.execute_command import add_execute_command
 from cli.network_commands import add_network_commands
 from cli.policy_commands import add_policy_commands
 from cli.serve_command import add_serve_command
@@ -97,6 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_solve_commands(sub)
     add_serve_command(sub)
     add_client_commands(sub)
+    add_execute_command(sub)
     add_network_commands(sub)
     add_policy_commands(sub)
     return parser

@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 from common.concrete_state import ConcreteState, HeldObject, Pose, riders_of
 from common.policy_file import FilePath, PolicyFile, iter_paths
+from common.refinement import Segment
 from common.straight_motion import deltas, lerp
 from workers.replay import ReplayWorld
 
@@ -66,33 +67,47 @@ def branch_path(policy: PolicyFile, branch: int) -> FilePath:
 
 
 def branch_frames(world: ReplayWorld, policy: PolicyFile, path: FilePath, step: float
-            ) -> Iterator[tuple[Frame, bool]]:
+                  ) -> Iterator[tuple[Frame, bool]]:
     """(frame, is a node or segment boundary) along the path; loads node states as it goes.
     An outcome's own motion (a drift) is drawn after the trajectory, for the outcome the path
     follows."""
     index = policy.index
-    wrapped = policy.wrapped
     for node_id, outcome in zip(path.nodes[:-1], path.outcomes):
         node = index[node_id]
         edge = node.edge
         if edge is None or not edge.refined or node.state is None:
             return
-        load_visible(world, node.state)
-        resting = dict(node.state.resting)
-        held = node.state.held
-        carried = node.state.carried()
         followed = next((o for o in edge.outcomes if o.name == outcome), None)
-        for segment in edge.segments + (followed.segments if followed else ()):
-            if held is not None and segment.held is None:  # release where the gripper is
-                world.set_config(segment.path[0])
-                world.carry(held, carried)
-            if segment.held != held:
-                carried = () if segment.held is None else riders_of(resting, segment.held.name)
-            held = segment.held
-            pts = segment.path
-            yield Frame(pts[0], held, carried), True
-            for a, b in itertools.pairwise(pts):
-                delta = deltas(a, b, wrapped)
-                n = max(1, math.ceil(max(abs(d) for d in delta) / step))
-                for s in range(1, n + 1):
-                    yield Frame(tuple(lerp(a, delta, s / n, wrapped)), held, carried), s == n
+        segments = edge.segments + (followed.segments if followed else ())
+        for frame, motion in segment_frames(world, node.state, segments, step):
+            yield frame, motion is None or motion[2] == motion[3]
+
+
+Motion = tuple[tuple[float, ...], tuple[float, ...], int, int]
+"""A frame's place in its straight motion ``a -> b``: step ``s`` of ``n``."""
+
+
+def segment_frames(world: ReplayWorld, state: ConcreteState, segments: Sequence[Segment],
+                   step: float) -> Iterator[tuple[Frame, Motion | None]]:
+    """The frames of ``segments`` from ``state`` (loaded first): each segment's first
+    waypoint (motion ``None``), then its straight motions cut so that no coordinate moves more
+    than ``step`` between two frames. The world moves as the trajectory does between frames: a
+    released object (and what rides on it) stays where the gripper let go of it."""
+    wrapped = world.scene.robot.wrapped
+    load_visible(world, state)
+    resting = dict(state.resting)
+    held = state.held
+    carried = state.carried()
+    for segment in segments:
+        if held is not None and segment.held is None:  # release where the gripper is
+            world.set_config(segment.path[0])
+            world.carry(held, carried)
+        if segment.held != held:
+            carried = () if segment.held is None else riders_of(resting, segment.held.name)
+        held = segment.held
+        yield Frame(segment.path[0], held, carried), None
+        for a, b in itertools.pairwise(segment.path):
+            delta = deltas(a, b, wrapped)
+            n = max(1, math.ceil(max((abs(d) for d in delta), default=0.0) / step))
+            for s in range(1, n + 1):
+                yield Frame(tuple(lerp(a, delta, s / n, wrapped)), held, carried), (a, b, s, n)
