@@ -88,6 +88,9 @@ class Panel:
     problem: str
     overrides: dict = field(default_factory=dict)
     quick: bool = False
+    """In the ``--quick`` figure."""
+    full: bool = True
+    """In the full figure (the quick run's small stand-ins are not)."""
 
 
 PANELS = (
@@ -97,10 +100,10 @@ PANELS = (
     Panel("Aircraft, miss 0.05", "aircraft_inspection", "aircraft-6-q0.05"),
     Panel("Aircraft, miss 0.1", "aircraft_inspection", "aircraft-6"),
     Panel("Aircraft, miss 0.15", "aircraft_inspection", "aircraft-6-q0.15"),
-    Panel("Aircraft-4, miss 0.1", "aircraft_inspection", "aircraft-4", quick=True),
+    Panel("Aircraft-4, miss 0.1", "aircraft_inspection", "aircraft-4", quick=True, full=False),
     Panel("3π", "keva", "3pi"),
     Panel("Tower-12", "keva", "tower-12"),
-    Panel("Tower-4", "keva", "tower-4", quick=True),
+    Panel("Tower-4", "keva", "tower-4", quick=True, full=False),
     Panel("Twisted-Tower-12", "keva", "twisted-tower-12"),
     Panel("Dining table", "dining_table", "dining-table", quick=True),
     Panel("Find the can", "find_the_can", "find-the-can", quick=True),
@@ -254,13 +257,13 @@ def main(argv=None) -> int:
                         format="%(asctime)s %(name)s: %(message)s")
     started = time.perf_counter()
     runs = Runs(args)
-    panels = [p for p in PANELS if p.quick == args.quick]
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
+                            capture_output=True, text=True).stdout.strip() or "unknown"
+    panels = [p for p in PANELS if (p.quick if args.quick else p.full)]
     figure_path = args.out.parent / "images" / "paper-anytime.png"
     rows = table(runs, args.quick)
     t80_lines = figure(runs, panels, figure_path)
     base = baseline(runs, QUICK_BASELINE if args.quick else BASELINE)
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
-                            capture_output=True, text=True).stdout.strip() or "unknown"
     command = "python bench/paper.py " + " ".join(argv if argv is not None else sys.argv[1:])
     doc = [
         "# The paper's results, reproduced",
