@@ -49,8 +49,6 @@ HTTP_MARGIN_S = 30.0
 """How much longer than :data:`STEP_WAIT_S` the client waits for an answer."""
 REPOLL_PAUSE_S = 0.1
 """The pause before asking again after a ``waiting`` answer that came back at once."""
-UNREACHABLE_EXIT = EXIT_BAD_INPUT
-"""The exit code when the server cannot be reached (bad input: the ``--server`` URL)."""
 ENDED = ("solved", "partial", "infeasible", "timeout", "failed", "cancelled")
 """Problem statuses after which nothing more is refined."""
 GIF_MAX_FRAMES = 150
@@ -291,7 +289,7 @@ def _cmd_execute(args: argparse.Namespace) -> int:
                          out=args.out, max_time=args.time_limit)
     except ClientError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return UNREACHABLE_EXIT if str(exc).startswith("cannot reach ") else exc.code
+        return exc.code
     except ExecutionStopped as exc:
         print(f"error: {exc}", file=sys.stderr)
         return exc.code

@@ -334,9 +334,10 @@ def test_bad_arguments_are_one_line_errors_with_exit_code_2(args, words):
     assert words in done.stderr and "Traceback" not in done.stderr
 
 
-def test_a_server_that_cannot_be_reached_is_one_line_naming_it_with_exit_code_2():
+def test_a_server_that_cannot_be_reached_is_one_line_naming_it_with_exit_code_5():
+    """Exit 5 (unavailable), as ``stamp watch`` and ``stamp fetch`` give."""
     done = _stamp("execute", "p1", "--simulate", "--server", "http://127.0.0.1:9")
-    assert done.returncode == 2
+    assert done.returncode == 5
     assert done.stderr.strip().count("\n") == 0 and "Traceback" not in done.stderr
     assert "cannot reach http://127.0.0.1:9" in done.stderr
 
