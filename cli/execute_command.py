@@ -16,13 +16,13 @@ goal and the leaf kind; with ``--json`` one JSON object with the nodes, outcomes
 
 ``--server`` and ``--token`` are the other client commands' (:mod:`cli.client_commands`).
 Exit codes: 0 the execution ended (at any leaf: ``reached_goal`` says which), 2 bad input (an
-unknown problem, a server that cannot be reached, a scene that does not load, an unwritable
-``--out``), 3 ``--time-limit`` reached, 4 the execution cannot go on (the problem ended with
-its coverage below ``--start-at``, or without refining the robot's node), 5 the server failed
+unknown problem, a scene that does not load, an unwritable ``--out``), 3 ``--time-limit``
+reached, 4 the execution cannot go on (the problem ended with its coverage below
+``--start-at``, or without refining the robot's node), 5 the server cannot be reached or failed
 (or answered a step that cannot be played).
 
-An execution the command leaves early (``--time-limit``, Ctrl-C) stays open on the server: the
-API has no way to close one.
+An execution the command leaves early (``--time-limit``, Ctrl-C, an error) is closed on the
+server (``DELETE /v1/executions/{eid}``), so that its problem refines the whole policy again.
 """
 
 from __future__ import annotations
@@ -225,6 +225,7 @@ def execute(client: Client, problem_id: str, *, start_at: float, whole_policy: b
                 outcome["name"], float(outcome["probability"]), drift))
             return play_step(world, state, segments + drift, limits, speed=speed)
 
+        finished = False
         try:
             run = run_execution(
                 lambda wait: client.json("GET", f"/v1/executions/{eid}/next?wait={wait:.3f}"),
@@ -232,10 +233,17 @@ def execute(client: Client, problem_id: str, *, start_at: float, whole_policy: b
                                          {"outcome": name, "wait": 0}),
                 play, lambda outcomes: sample_outcome(outcomes, rng),
                 on_waiting=_hopeless(client, problem_id), max_time=max_time)
+            finished = True
         except (KeyError, TypeError, ValueError) as exc:  # what the server answered
             raise ExecutionStopped(EXIT_UNAVAILABLE, f"execution {eid}: a step the server "
                                                      f"answered cannot be played: "
                                                      f"{type(exc).__name__}: {exc}") from None
+        finally:
+            if not finished:  # leaving early: the robot stops, the problem refines it all
+                try:
+                    client.json("DELETE", f"/v1/executions/{eid}")
+                except ClientError:
+                    pass
         history = client.json("GET", f"/v1/executions/{eid}")
     finally:
         world.close()

@@ -378,3 +378,7 @@ def test_an_execution_starting_at_coverage_0_3_reaches_the_goal_while_the_policy
                        server.url, timeout=25)
         assert stuck.returncode == 4 and "Traceback" not in stuck.stderr
         assert "has ended (partial" in stuck.stderr and "below start_at 0.9" in stuck.stderr
+        # Leaving early closes the execution on the server (its focus no longer holds the
+        # refinement back): the one that could not go on is this service's second, e2.
+        assert report["execution"] == "e1"
+        assert server.get("/v1/executions/e2").json()["leaf"] == "closed"
