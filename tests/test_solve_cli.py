@@ -124,7 +124,10 @@ def test_ctrl_c_cancels_prints_the_summary_so_far_writes_the_policy_and_exits_13
     solve = subprocess.Popen(
         [*STAMP, "solve", "cluttered_table", "--problem", "clear-delicate-6", "--workers", "2",
          "--time-limit", "120", "--json", "--out", str(out)], stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, text=True, env=ENV)
+        stderr=subprocess.PIPE, text=True, env=ENV,
+        # Ctrl-C as a terminal gives it: a run started in the background of a script (CI's
+        # `nohup ... &`) inherits SIGINT ignored, and Python then installs no handler for it.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         # Refinement under way: the progress says a path is covered (stderr, a line each).
         seen = []
