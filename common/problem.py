@@ -67,6 +67,12 @@ class GoalCondition:
     name: str | None = None
     value: Any = None
 
+    @classmethod
+    def near(cls, obj: str, position: Sequence[float], tolerance: float) -> GoalCondition:
+        """``in_region``: ``obj``'s centre within ``tolerance`` of ``position`` in x, y and z."""
+        return cls("in_region", object=obj, low=tuple(c - tolerance for c in position),
+                   high=tuple(c + tolerance for c in position))
+
     def holds(self, state: ConcreteState) -> bool:
         """Whether ``state`` meets this condition."""
         if self.type == "in_region":

@@ -100,9 +100,10 @@ class EdgeReplay:
         world.load_state(state)
         self.resting = dict(state.resting)
         carried = state.carried()
+        riding = {name for name, _ in carried}
         free = dict(state.objects)
         for body in world.scene.bodies:
-            if body.movable and body.name not in free and body.name not in dict(carried) and (
+            if body.movable and body.name not in free and body.name not in riding and (
                 state.held is None or state.held.name != body.name
             ):
                 free[body.name] = body.pose

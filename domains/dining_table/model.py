@@ -220,13 +220,8 @@ GOAL_TOLERANCE = 0.01
 def goal(layout) -> Goal:
     """Every item set (the atoms) and within :data:`GOAL_TOLERANCE` of its setting, none
     broken, the hand empty."""
-    t = GOAL_TOLERANCE
-    conditions = []
-    for item in ITEMS:
-        pose = layout.setting_pose(item)
-        conditions.append(GoalCondition("in_region", object=item,
-                                        low=tuple(c - t for c in pose.position),
-                                        high=tuple(c + t for c in pose.position)))
+    conditions = [GoalCondition.near(item, layout.setting_pose(item).position, GOAL_TOLERANCE)
+                  for item in ITEMS]
     conditions.append(GoalCondition("hand_empty"))
     return Goal(atoms=tuple(f"(is-set {i})" for i in ITEMS), conditions=tuple(conditions))
 

@@ -31,7 +31,7 @@ from typing import Any
 
 from common.concrete_state import ConcreteState, Pose
 from common.pick_place import PickPlaceParams, Region
-from common.refinement import ActionConcretization, ActionRef, GroundOutcome, Segment
+from common.refinement import ActionConcretization, ActionRef, Segment
 from common.scene import Shape, yaw_quaternion
 from domains.dining_table.scene import (
     BROKEN_FLAG,
@@ -44,6 +44,7 @@ from workers.concretize import Failure
 from workers.manip import pick_place
 from workers.manip.arm import Arm
 from workers.manip.drive import drive
+from workers.manip.pick_place import toolkit_action, toolkit_candidates
 from workers.manip.placements import target_placements
 from workers.refiner import ActionRefiner, Outcomes, RefineContext, concretization
 from workers.world import World
@@ -69,19 +70,12 @@ def tray_target(layout: Layout, place: str) -> Pose:
     return Pose(pose.position, yaw_quaternion(PLACES[place][2]))
 
 
-def _inner(schema: str, obj: str, target: str = "") -> ActionRef:
-    if schema == "pick":
-        return ActionRef("pick", (obj, f"grasp_{obj}", f"traj_pick_{obj}"))
-    return ActionRef("place", (obj, target, f"traj_place_{obj}"))
-
-
 def _toolkit(setting: _Setting, inner: ActionRef, state: ConcreteState, action: ActionRef,
              expected: Outcomes, ctx: RefineContext) -> Iterator[ActionConcretization | Failure]:
     """The toolkit's candidates for ``inner``, as concretizations of ``action``."""
-    for c in setting.library[inner.schema].generate(state, inner, (GroundOutcome("ok", 1.0),),
-                                                    ctx):
+    for c in toolkit_candidates(setting.library[inner.schema], inner, state, ctx):
         if isinstance(c, Failure):
-            yield Failure((), c.reason)
+            yield c
             continue
         yield concretization(action, c.values, c.segments, {"ok": c.outcome("ok").state},
                              expected)
@@ -141,7 +135,7 @@ def make_refiners(world: World, params: Mapping[str, Any]) -> dict[str, ActionRe
 
     def toolkit(schema: str, obj_of, target_of=lambda action: ""):
         def generate(state, action, outcomes, ctx):
-            inner = _inner(schema, obj_of(action), target_of(action))
+            inner = toolkit_action(schema, obj_of(action), target_of(action))
             return _toolkit(setting, inner, state, action, outcomes, ctx)
         return generate
 

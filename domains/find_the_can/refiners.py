@@ -48,7 +48,7 @@ import numpy as np
 
 from common.concrete_state import ConcreteState, HeldObject, Pose
 from common.pick_place import PickPlaceParams, Region
-from common.refinement import ActionConcretization, ActionRef, GroundOutcome, Segment
+from common.refinement import ActionConcretization, ActionRef, Segment
 from common.scene import Box
 from domains.find_the_can import model
 from domains.find_the_can.scene import Layout, drawer_body, hidden_flag, revealed_can_pose
@@ -56,6 +56,7 @@ from workers.collision import bodies_penetrated
 from workers.concretize import Failure
 from workers.manip import pick_place
 from workers.manip.arm import Arm
+from workers.manip.pick_place import toolkit_action, toolkit_candidates
 from workers.manip.poses import multiply, quaternion_from_axes, shifted
 from workers.refiner import ActionRefiner, Outcomes, RefineContext, concretization
 from workers.world import World, grasp_from_poses, set_state
@@ -276,11 +277,9 @@ def _generate_pick(setting: _Setting, state: ConcreteState, action: ActionRef,
     if state.flag(hidden_flag(can)):
         yield Failure((), f"{can} has not been found")
         return
-    inner = ActionRef("pick", (can, f"grasp_{can}", f"traj_pick_{can}"))
-    inner_outcomes = (GroundOutcome("ok", 1.0),)
-    for candidate in setting.pick.generate(state, inner, inner_outcomes, ctx):
+    for candidate in toolkit_candidates(setting.pick, toolkit_action("pick", can), state, ctx):
         if isinstance(candidate, Failure):
-            yield Failure((), candidate.reason)
+            yield candidate
             continue
         successor = candidate.outcome("ok").state
         yield concretization(action, candidate.values, candidate.segments, {"ok": successor},

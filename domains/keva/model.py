@@ -145,10 +145,7 @@ GOAL_TOLERANCE = 0.003
 def goal(places: list) -> Goal:
     """Every plank placed (the atoms) and within :data:`GOAL_TOLERANCE` of its target, the
     hand empty."""
-    t = GOAL_TOLERANCE
-    near = tuple(GoalCondition("in_region", object=plank_name(i),
-                               low=tuple(c - t for c in pose.position),
-                               high=tuple(c + t for c in pose.position))
+    near = tuple(GoalCondition.near(plank_name(i), pose.position, GOAL_TOLERANCE)
                  for i, pose in enumerate(places))
     return Goal(atoms=tuple(f"(placed {plank_name(i)})" for i in range(len(places))),
                 conditions=near + (GoalCondition("hand_empty"),))

@@ -39,12 +39,13 @@ import numpy as np
 
 from common.concrete_state import ConcreteState, Pose
 from common.pick_place import PickPlaceParams, Region
-from common.refinement import ActionConcretization, ActionRef, GroundOutcome
+from common.refinement import ActionConcretization, ActionRef
 from common.scene import Shape
 from domains.keva.scene import HIDDEN_FLAG, Layout, plank_name
 from workers.concretize import Failure
 from workers.ik import pose_error
 from workers.manip import pick_place
+from workers.manip.pick_place import toolkit_action, toolkit_candidates
 from workers.manip.placements import target_placements
 from workers.manip.poses import axes, multiply
 from workers.refiner import ActionRefiner, Outcomes, RefineContext, concretization
@@ -68,25 +69,11 @@ class _Setting:
     library: Mapping[str, ActionRefiner]
 
 
-def _inner(schema: str, plank: str) -> ActionRef:
-    if schema == "pick":
-        return ActionRef("pick", (plank, f"grasp_{plank}", f"traj_pick_{plank}"))
-    return ActionRef("place", (plank, f"pose_{plank}", f"traj_place_{plank}"))
-
-
-def _candidates(setting: _Setting, schema: str, plank: str, state: ConcreteState,
-                ctx: RefineContext) -> Iterator[ActionConcretization | Failure]:
-    """The toolkit's candidates for ``schema`` on ``plank``, failure facts dropped."""
-    outcomes = (GroundOutcome("ok", 1.0),)
-    for candidate in setting.library[schema].generate(state, _inner(schema, plank), outcomes,
-                                                     ctx):
-        yield Failure((), candidate.reason) if isinstance(candidate, Failure) else candidate
-
-
 def _pick(setting: _Setting, state: ConcreteState, action: ActionRef, expected: Outcomes,
           ctx: RefineContext) -> Iterator[ActionConcretization | Failure]:
     plank, _ = action.args
-    for c in _candidates(setting, "pick", plank, state, ctx):
+    for c in toolkit_candidates(setting.library["pick"], toolkit_action("pick", plank), state,
+                                ctx):
         if isinstance(c, Failure):
             yield c
             continue
@@ -107,7 +94,8 @@ def _arrival(setting: _Setting, state: ConcreteState, plank: str, feeder: str
 def _place(setting: _Setting, state: ConcreteState, action: ActionRef, expected: Outcomes,
            ctx: RefineContext) -> Iterator[ActionConcretization | Failure]:
     plank = action.args[0]
-    for c in _candidates(setting, "place", plank, state, ctx):
+    for c in toolkit_candidates(setting.library["place"], toolkit_action("place", plank),
+                                state, ctx):
         if isinstance(c, Failure):
             yield c
             continue

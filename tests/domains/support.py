@@ -1,7 +1,10 @@
 """What the domain tests share: a problem instance's ground task, as the coordinator grounds it,
-and a ground action as the refiners name it."""
+a ground action as the refiners name it, the states a policy acts in, and the command line."""
 
 from __future__ import annotations
+
+import subprocess
+import sys
 
 from common.grounding import GroundTask
 from common.problem import ProblemInstance
@@ -36,3 +39,9 @@ def acting_states(task: GroundTask, result, state: int) -> list[int]:
                 seen.add(nxt)
                 stack.append(nxt)
     return out
+
+
+def stamp(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    """``stamp ARGS`` in a subprocess (the module, as the installed script runs it)."""
+    return subprocess.run([sys.executable, "-m", "cli", *args], capture_output=True, text=True,
+                          timeout=timeout)

@@ -5,8 +5,6 @@ passes ``stamp validate`` with the tray carried, glasses and plates riding on it
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import pytest
 
@@ -15,14 +13,9 @@ from coordinator.ssp.lao import LAOStar
 from domains.dining_table import DOMAIN
 from domains.dining_table.model import fall_outcomes
 from domains.registry import get_domain
-from tests.domains.support import acting_states, action_ref, task_of
+from tests.domains.support import acting_states, action_ref, stamp, task_of
 
-STAMP = [sys.executable, "-m", "cli"]
 SOLVE_TIME = 60
-
-
-def stamp(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([*STAMP, *args], capture_output=True, text=True, timeout=timeout)
 
 
 def test_the_domain_and_its_problems_are_listed():

@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,14 +17,9 @@ from coordinator.ssp.lao import LAOStar
 from domains.keva import DOMAIN
 from domains.keva.scene import jittered_layout, plank_name
 from domains.registry import get_domain
-from tests.domains.support import acting_states, action_ref, task_of
+from tests.domains.support import acting_states, action_ref, stamp, task_of
 
-STAMP = [sys.executable, "-m", "cli"]
 SOLVE_TIME = 60
-
-
-def stamp(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([*STAMP, *args], capture_output=True, text=True, timeout=timeout)
 
 
 def test_the_domain_and_its_problems_are_listed():

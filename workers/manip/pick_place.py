@@ -62,7 +62,8 @@ from workers.world import World, grasp_from_poses, set_state
 
 log = logging.getLogger(__name__)
 
-__all__ = ["FINE_RESOLUTION", "PlacementSampler", "make_refiners"]
+__all__ = ["FINE_RESOLUTION", "PlacementSampler", "make_refiners", "toolkit_action",
+           "toolkit_candidates"]
 
 PLACEMENT_TRIES = 60
 """Placement poses drawn (and rejected if occupied) before a place candidate gives up."""
@@ -90,7 +91,6 @@ class _Setting:
     params: PickPlaceParams
     grasps: GraspSampler
     placements: PlacementSampler
-    opening: float
     return_home: bool
     snap: Snap | None
     rests_on: Support | None = None
@@ -290,17 +290,18 @@ def _generate_place(setting: _Setting, state: ConcreteState, action: ActionRef,
         return
     rng = random.Random(ctx.seed)
     samples = setting.placements(action, state, setting.shape(obj), rng)
+    riders = state.carried()
+    moving = {obj, *(name for name, _ in riders)}
     while not ctx.expired():
         occupied: dict[str, int] = {}
         placement, drawn = None, 0
         set_state(setting.world, state)
-        riders = state.carried()
         for _, pose in zip(range(PLACEMENT_TRIES), samples):
             drawn += 1
             hit = bodies_penetrated(setting.world, obj, pose)
             for name, rel in riders:
                 hit += [n for n in bodies_penetrated(setting.world, name, pose.compose(rel))
-                        if n != obj and n not in dict(riders)]
+                        if n not in moving]
             if not hit:
                 placement = pose
                 break
@@ -342,8 +343,7 @@ def make_refiners(world: World, params: Mapping[str, Any], *,
         return default_grasps(action, pose, shape, robot_xy, rng, opening)
 
     setting = _Setting(Arm.of(world), pp, grasps or shape_grasps,
-                       placements or default_placements(pp), opening, return_home, snap,
-                       rests_on)
+                       placements or default_placements(pp), return_home, snap, rests_on)
 
     def pick(state, action, outcomes, ctx):
         return _generate_pick(setting, state, action, ctx, outcomes)
@@ -352,3 +352,23 @@ def make_refiners(world: World, params: Mapping[str, Any], *,
         return _generate_place(setting, state, action, ctx, outcomes)
 
     return {"pick": ActionRefiner("pick", pick), "place": ActionRefiner("place", place)}
+
+
+# -- for domains whose actions are the toolkit's under other names ------------------------------
+
+
+def toolkit_action(schema: str, obj: str, pose: str = "") -> ActionRef:
+    """The toolkit's ground ``pick`` of ``obj``, or ``place`` of it at pose symbol ``pose``
+    (what :data:`common.pick_place.PICK` and ``PLACE`` bind), for a domain that refines its own
+    actions (``(pick plank01 a)``, ``(set glass1)``) through these refiners."""
+    if schema == "pick":
+        return ActionRef("pick", (obj, f"grasp_{obj}", f"traj_pick_{obj}"))
+    return ActionRef("place", (obj, pose or f"pose_{obj}", f"traj_place_{obj}"))
+
+
+def toolkit_candidates(refiner: ActionRefiner, inner: ActionRef, state: ConcreteState,
+                       ctx: RefineContext) -> Iterator[ActionConcretization | Failure]:
+    """``refiner``'s candidates for ``inner`` with its one outcome ``ok``; failures without
+    their facts (for a domain whose abstract model has no open predicates to learn them)."""
+    for candidate in refiner.generate(state, inner, (GroundOutcome("ok", 1.0),), ctx):
+        yield Failure((), candidate.reason) if isinstance(candidate, Failure) else candidate
