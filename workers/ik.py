@@ -38,6 +38,16 @@ POSITION_TOL = 1e-3
 ORIENTATION_TOL = 1e-2
 """Largest accepted end-effector orientation error, radians."""
 
+DAMPING = 1e-2
+"""Damping of the least-squares step."""
+MAX_STEP = 0.5
+"""Largest joint change (rad) of one step."""
+CONVERGENCE = 3.0
+"""An attempt iterates until its errors are this many times below the tolerances."""
+STALL_ITERATIONS = 8
+"""Iterations without a 1% better error after which an attempt gives up (a joint limit, or out
+of reach): a random restart is a better use of the time."""
+
 IKStatus = Literal["solved", "unreachable", "in_collision", "timeout"]
 
 
@@ -136,8 +146,8 @@ def iter_ik(
             set_config,
             jacobian,
             iterations,
-            position_tol / 10.0,
-            orientation_tol / 10.0,
+            position_tol / CONVERGENCE,
+            orientation_tol / CONVERGENCE,
         )
         if dp + da < info["position_error"] + info["orientation_error"]:
             info.update(position_error=dp, orientation_error=da)
@@ -154,87 +164,109 @@ def iter_ik(
         yield q
 
 
-def _rotation_error(target: Sequence[float], current: Sequence[float]) -> np.ndarray:
+def _rotation_error(target: Sequence[float], current: Sequence[float]) -> tuple[float, ...]:
     """Axis-angle vector (world frame) of the rotation taking ``current`` to ``target``."""
     x1, y1, z1, w1 = target
     x2, y2, z2, w2 = -current[0], -current[1], -current[2], current[3]  # conjugate
     w = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
-    v = np.array(
-        [
-            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-        ]
-    )
+    vx = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
+    vy = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
+    vz = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
     if w < 0:
-        w, v = -w, -v
-    s = float(np.linalg.norm(v))
-    if s < 1e-12:
-        return 2.0 * v
-    return v * (2.0 * math.atan2(s, w) / s)
+        w, vx, vy, vz = -w, -vx, -vy, -vz
+    s = math.sqrt(vx * vx + vy * vy + vz * vz)
+    scale = 2.0 if s < 1e-12 else 2.0 * math.atan2(s, w) / s
+    return vx * scale, vy * scale, vz * scale
 
 
 def _make_jacobian(world: World):
-    """``jacobian() -> (pos, orn, J)``: end-effector pose and its 6 x n Jacobian over the joints."""
+    """``jacobian(q) -> (pos, orn, J)``: the end-effector pose and its 6 x n Jacobian over the
+    joints, at joint values ``q`` (the robot must already be set to them, base included). The
+    base stays where it is between calls: its turn is read once."""
     robot = world.robot
     cid, body, ee = world.client, robot.body, robot.ee_link
     dofs = _movable_dofs(world)
     columns = [dofs.index(j) for j in robot.joint_indices]
     n = len(dofs)
     zeros = [0.0] * n
+    # The other movable joints (fingers) keep their values during IK: read them once.
+    q_all = [s[0] for s in p.getJointStates(body, dofs, physicsClientId=cid)]
     # calculateJacobian wants the point in the link's inertial frame: the link origin is there.
     info = p.getLinkState(body, ee, computeForwardKinematics=True, physicsClientId=cid)
     inv_pos, _ = p.invertTransform(info[2], info[3])
     local = list(inv_pos)
+    turn: list[np.ndarray | None] = []  # both read at the first call
+    cols: list[int] = []
+    link_state, calculate, asarray = p.getLinkState, p.calculateJacobian, np.asarray
 
-    def jacobian():
-        state = p.getLinkState(body, ee, computeForwardKinematics=True, physicsClientId=cid)
-        q_all = [s[0] for s in p.getJointStates(body, dofs, physicsClientId=cid)]
-        lin, ang = p.calculateJacobian(body, ee, local, q_all, zeros, zeros, physicsClientId=cid)
-        lin, ang = np.asarray(lin), np.asarray(ang)
-        offset = lin.shape[1] - n  # a floating base adds 6 leading columns
-        cols = [offset + c for c in columns]
-        # calculateJacobian answers in the base's frame: turn it into the world's (a mobile
-        # base turned by yaw otherwise steps every iteration the wrong way).
-        base = p.getBasePositionAndOrientation(body, physicsClientId=cid)[1]
-        turn = np.array(p.getMatrixFromQuaternion(base)).reshape(3, 3)
-        return state[4], state[5], np.vstack([turn @ lin[:, cols], turn @ ang[:, cols]])
+    def jacobian(q: Sequence[float]):
+        state = link_state(body, ee, computeForwardKinematics=True, physicsClientId=cid)
+        for c, v in zip(columns, q):
+            q_all[c] = v
+        lin, ang = calculate(body, ee, local, q_all, zeros, zeros, physicsClientId=cid)
+        if not turn:
+            turn.append(_world_turn(body, cid))
+            offset = len(lin[0]) - n  # a floating base adds 6 leading columns
+            cols.extend(offset + c for c in columns)
+        jac = asarray(lin + ang)[:, cols]
+        return state[4], state[5], jac if turn[0] is None else turn[0] @ jac
 
     return jacobian
 
 
+def _world_turn(body: int, cid: int) -> np.ndarray | None:
+    """The 6 x 6 rotation taking a Jacobian from the base's frame (calculateJacobian's) to the
+    world's, or ``None`` when the base is not turned (a mobile base turned by yaw otherwise
+    steps every iteration the wrong way)."""
+    orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)[1]
+    if max(abs(v - w) for v, w in zip(orn, (0.0, 0.0, 0.0, 1.0))) < 1e-12:
+        return None
+    turn = np.zeros((6, 6))
+    turn[:3, :3] = turn[3:, 3:] = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
+    return turn
+
+
+_EYE6 = np.eye(6)
+
+
 def _dls(base, q, target: Pose, limits, set_config, jacobian, iterations, pos_eps, rot_eps):
     """Damped least squares from ``q``, clamped to ``limits``; returns (joints, dp, da)."""
-    damping = 1e-2
-    tpos = np.array(target.position)
+    damping = DAMPING * _EYE6
+    tx, ty, tz = target.position
+    torn = target.orientation
     lo, hi = limits[:, 0], limits[:, 1]
     dp = da = math.inf
     best, since_best = math.inf, 0
+    err = np.empty(6)
+    sqrt = math.sqrt
     for _ in range(iterations):
-        set_config(base + tuple(q.tolist()))
-        pos, orn, jac = jacobian()
-        err = np.concatenate([tpos - np.asarray(pos), _rotation_error(target.orientation, orn)])
-        dp, da = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
+        joints = q.tolist()
+        set_config(base + tuple(joints))
+        (px, py, pz), orn, jac = jacobian(joints)
+        ex, ey, ez = tx - px, ty - py, tz - pz
+        rx, ry, rz = _rotation_error(torn, orn)
+        dp, da = sqrt(ex * ex + ey * ey + ez * ez), sqrt(rx * rx + ry * ry + rz * rz)
         if dp < pos_eps and da < rot_eps:
             break
-        # Stuck (a joint limit, or out of reach): a random restart is a better use of the time.
         score = dp + 0.1 * da
         if score < 0.99 * best:
             best, since_best = score, 0
         else:
             since_best += 1
-            if since_best >= 15:
+            if since_best >= STALL_ITERATIONS:
                 break
-        step = jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(6), err)
-        norm = float(np.max(np.abs(step)))
-        if norm > 0.5:
-            step *= 0.5 / norm
-        q = np.clip(q + step, lo, hi)
+        err[:] = (ex, ey, ez, rx, ry, rz)
+        step = jac.T @ np.linalg.solve(jac @ jac.T + damping, err)
+        norm = float(abs(step).max())
+        if norm > MAX_STEP:
+            step *= MAX_STEP / norm
+        q = np.minimum(np.maximum(q + step, lo), hi)
     else:
-        set_config(base + tuple(q.tolist()))
-        pos, orn, _ = jacobian()
+        joints = q.tolist()
+        set_config(base + tuple(joints))
+        pos, orn, _ = jacobian(joints)
         dp = math.dist(pos, target.position)
-        da = float(np.linalg.norm(_rotation_error(target.orientation, orn)))
+        da = math.hypot(*_rotation_error(target.orientation, orn))
     return tuple(q.tolist()), dp, da
 
 
