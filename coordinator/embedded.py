@@ -12,12 +12,14 @@ import logging
 from collections.abc import Callable, Sequence
 from contextlib import ExitStack
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from common.link_security import NO_SECURITY, LinkSecurity
 from common.problem import ProblemInstance
-from coordinator.solve_state import SolveState
 from coordinator.solve_types import SolveOptions
+
+if TYPE_CHECKING:
+    from coordinator.solve_state import SolveState
 
 log = logging.getLogger(__name__)
 
@@ -54,8 +56,6 @@ def run_solve(instance: ProblemInstance, options: SolveOptions, *, workers: int,
     cannot work (``security`` is this side's, and local workers connect with it)."""
     from common.transport import free_tcp_endpoint, open_session, warn_if_unanswered
     from coordinator.local_workers import LocalWorkers
-    from coordinator.scheduler import Scheduler
-    from coordinator.worker_pool import WorkerPool
 
     endpoints = list(listen) or [free_tcp_endpoint()]
     if workers:
@@ -65,14 +65,16 @@ def run_solve(instance: ProblemInstance, options: SolveOptions, *, workers: int,
         timer = warn_if_unanswered(session, connect, log)
         if timer is not None:
             stack.callback(timer.cancel)
-        endpoint = local_endpoint(endpoints[0])
-        pool = WorkerPool(session)
-        stack.callback(pool.close)
         local = None
-        if workers:
+        if workers:  # first: they start up while the scheduler is imported and the problem set up
             local = stack.enter_context(LocalWorkers(
-                endpoint, workers, log_dir=log_dir,
+                local_endpoint(endpoints[0]), workers, log_dir=log_dir,
                 worker_arguments=security.worker_arguments()))
+        from coordinator.scheduler import Scheduler
+        from coordinator.worker_pool import WorkerPool
+
+        pool = WorkerPool(session)  # sees the workers that joined before it (history)
+        stack.callback(pool.close)
         scheduler = Scheduler(pool)
         problem = scheduler.submit(instance, options)
         snap = None

@@ -38,8 +38,9 @@ side's teardown of that id's old transport (zenoh issue 1886, open); a new id ha
 race with. The old session is closed in the background, for at most :data:`CLOSE_LOST_S`.
 
 Stopping: SIGTERM or SIGINT (when :func:`run_worker` runs in the main thread), the ``stop`` event,
-or the ``parent_pid`` process going away. The job in progress is abandoned (the coordinator sees
-the liveliness token go and reports it lost), the session is closed, the exit code is 0.
+or the ``parent_pid`` process going away. A signal ends the wait for a job, or the job in
+progress, at once: that job is abandoned (the coordinator sees the liveliness token go and
+reports it lost); the session is closed, the exit code is 0.
 
 Output: nothing on stdout; logging goes to stderr. PyBullet's "pybullet build time" line is kept
 off stderr while it is imported, and nanobind's exit-time leak report is silenced
@@ -84,8 +85,8 @@ EXIT_OK, EXIT_ERROR = 0, 1
 
 
 class _Abandon(BaseException):
-    """Raised by the signal handler to abandon the job in progress (a ``BaseException``, so that
-    refiners catching ``Exception`` do not swallow it)."""
+    """Raised by the signal handler to abandon the job in progress, or the wait for one, at once
+    (a ``BaseException``, so that refiners catching ``Exception`` do not swallow it)."""
 
 
 def _read_jobs(jobs: zenoh.Subscriber, inbox: queue.Queue[tuple[JobIdentity, bytes] | None],
@@ -204,12 +205,13 @@ def run_worker(
     keys = Keys(namespace)
     worker_id = check_worker_id(worker_id) if worker_id is not None else new_worker_id()
     stop = stop if stop is not None else threading.Event()
-    busy = threading.Event()  # set while this thread waits for a job's answer
+    # Set while this thread waits for a job or a job's answer: a signal then ends the wait now.
+    interruptible = threading.Event()
 
     def on_signal(signum: int, _frame: object) -> None:
         log.info("worker %s: %s received, stopping", worker_id, signal.Signals(signum).name)
         stop.set()
-        if busy.is_set():
+        if interruptible.is_set():
             raise _Abandon
 
     previous = {}
@@ -234,7 +236,8 @@ def run_worker(
                                         PROTOCOL_VERSION, started_at).to_msgpack()
                 if stop.is_set():
                     return EXIT_OK
-                lost = _serve(session, keys, worker_id, hello, executor, stop, busy, parent_pid)
+                lost = _serve(session, keys, worker_id, hello, executor, stop, interruptible,
+                              parent_pid)
             finally:
                 _close(session, worker_id, wait=None if not lost else CLOSE_LOST_S)
             if not lost or stop.is_set():
@@ -274,7 +277,7 @@ def _linked(session: zenoh.Session) -> bool:
 
 
 def _serve(session: zenoh.Session, keys: Keys, worker_id: str, hello: bytes, executor: Executor,
-           stop: threading.Event, busy: threading.Event, parent_pid: int | None) -> bool:
+           stop: threading.Event, interruptible: threading.Event, parent_pid: int | None) -> bool:
     """The worker's declarations and main loop, on an open session; ``True`` when it returns
     because the session lost its last link (see the module docstring), else ``False``."""
     inbox: queue.Queue[tuple[JobIdentity, bytes] | None] = queue.Queue()
@@ -309,11 +312,13 @@ def _serve(session: zenoh.Session, keys: Keys, worker_id: str, hello: bytes, exe
     token = session.liveliness().declare_token(keys.worker(worker_id))
     log.info("worker %s: serving %s", worker_id, keys.job(worker_id))
     lost = False
+    held = None  # the busy token while a job runs
     try:
         while not stop.is_set():
             if _parent_gone(parent_pid):
                 log.info("worker %s: parent process %d is gone, stopping", worker_id, parent_pid)
                 break
+            interruptible.set()
             try:
                 taken = inbox.get(timeout=POLL_S)
             except queue.Empty:
@@ -321,25 +326,29 @@ def _serve(session: zenoh.Session, keys: Keys, worker_id: str, hello: bytes, exe
                     lost = True
                     break
                 continue
+            finally:
+                interruptible.clear()
             if taken is None:  # the channel closed under us
                 break
             identity, payload = taken
             # Other coordinators see this token and send this worker nothing meanwhile.
             held = session.liveliness().declare_token(keys.busy(worker_id, identity.reply_to))
-            busy.set()
+            interruptible.set()
             try:
                 result = executor.run(payload, identity.job_id, identity.attempt,
                                       identity.max_time)
             finally:
-                busy.clear()
+                interruptible.clear()
             # Free before answering: the coordinator may send the next job the moment it has
             # the answer, and that job must not meet a worker that still says it is busy.
             holding.clear()
             held.undeclare()
+            held = None
             if result is not None:
                 answer(identity, result)
     except _Abandon:
-        log.info("worker %s: abandoned the job in progress", worker_id)
+        log.info("worker %s: stopped %s", worker_id,
+                 "waiting for a job" if held is None else "the job in progress")
     finally:
         if not lost:  # a lost session's declarations go with it
             token.undeclare()
