@@ -1,12 +1,14 @@
-"""Motion-planning benchmark: stamp (OMPL RRTConnect) vs pybullet-planning on the cluttered table.
+"""Motion-planning benchmark: stamp (``plan_motion``) vs pybullet-planning on the cluttered table.
 
 Both planners get the same seeded queries between uniformly random collision-free Panda
 configurations in the same PyBullet world (``workers.scenes.cluttered_table``), the same edge
-resolution (0.05 rad per joint, max-norm) and the same budget per query. Each uses its own
-collision function: stamp's ``CollisionChecker`` (one ``performCollisionDetection`` +
-``getContactPoints``), pybullet-planning's ``get_collision_fn`` (pairwise ``getClosestPoints``).
-pybullet-planning plans as its ``birrt`` does (direct path, then ``rrt_connect`` with random
-restarts, then ``smooth_path``), run step by step so that its smoothing is timed on its own.
+resolution (0.05 rad per joint, max-norm) and the same budget per query. stamp tries the straight
+path, then paths through one via point, then OMPL's RRTConnect with a greedy shortcut (see
+``workers.motion``). Each uses its own collision function: stamp's ``CollisionChecker`` (one
+``performCollisionDetection`` + ``getContactPoints``), pybullet-planning's ``get_collision_fn``
+(pairwise ``getClosestPoints``). pybullet-planning plans as its ``birrt`` does (direct path,
+then ``rrt_connect`` with random restarts, then ``smooth_path``), run step by step so that its
+smoothing is timed on its own.
 Every returned path is then re-checked by stamp's checker at the stated resolution; only such
 paths count as successes.
 
@@ -23,9 +25,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import logging
 import math
+import os
 import platform
 import random
 import statistics
@@ -56,6 +58,7 @@ class QueryResult:
     simplify_time: float
     checks: int
     waypoints: int
+    planner: str = ""
 
 
 @dataclass(frozen=True)
@@ -122,7 +125,9 @@ def run_stamp(world: World, queries, max_time: float) -> list[QueryResult]:
         )
         total, cpu = time.perf_counter() - t0, time.process_time() - c0
         ok = r.solved and path_is_valid(r.path, checker.is_valid, resolution)
-        results.append(QueryResult(i, ok, total, cpu, r.simplify_time, r.checks, len(r.path)))
+        results.append(
+            QueryResult(i, ok, total, cpu, r.simplify_time, r.checks, len(r.path), r.planner)
+        )
     return results
 
 
@@ -254,7 +259,7 @@ def to_markdown(summaries: list[Summary], meta: dict) -> str:
     notes = "\n".join(f"- {k}: {v}" for k, v in meta.items())
     notes += (
         "\n- simplify ms*: median simplification (stamp) / smoothing (pybullet-planning) time over"
-        " the queries that needed the planner (direct paths are not simplified)"
+        " the queries that needed the planner (direct and via paths are not simplified)"
     )
     return f"# Motion planning benchmark (cluttered table, Panda)\n\n{header}{rows}\n{notes}\n"
 
@@ -299,7 +304,8 @@ def main(
 
     log.info("stamp: %d queries", queries)
     stamp = run_stamp(world, pairs, max_time)
-    summaries = [summarise("stamp (OMPL RRTConnect)", stamp, raw_throughput(checker, configs))]
+    raw = raw_throughput(checker, configs)
+    summaries = [summarise("stamp (direct, via, RRTConnect)", stamp, raw)]
     all_results = {"stamp": stamp}
     if not skip_baseline:
         try:
@@ -323,6 +329,10 @@ def main(
         "budget": f"{max_time} s per query",
         "success": "path found within budget, collision-free (stamp's checker) at the resolution",
         "direct paths (stamp)": sum(r.waypoints == 2 for r in stamp),
+        "paths by planner (stamp)": ", ".join(
+            f"{name} {sum(r.planner == name for r in stamp)}"
+            for name in sorted({r.planner for r in stamp})
+        ),
         "machine": f"{platform.machine()}, Python {platform.python_version()}, load average "
         f"{os.getloadavg()[0]:.1f} at the end (wall-clock figures suffer from other processes; "
         "CPU figures less so)",

@@ -84,10 +84,9 @@ class CollisionChecker:
             if b is not None
         )
         self._hold = self._make_hold(world, held, self.carried)
-        self._check = self._make_check()
-        check = self._check
+        self._check = self._make_check(collides=True)
         #: ``is_valid(q) == not checker(q)``: the validity function motion planners take.
-        self.is_valid: Callable[[Sequence[float]], bool] = lambda q: not check(q)
+        self.is_valid: Callable[[Sequence[float]], bool] = self._make_check(collides=False)
 
     @staticmethod
     def _make_hold(world: World, held: HeldObject | None,
@@ -120,25 +119,32 @@ class CollisionChecker:
 
         return hold
 
-    def _make_check(self) -> Callable[[Sequence[float]], bool]:
-        """The hot path as one closure over local names (attribute lookups cost ~5%)."""
+    def _make_check(self, collides: bool) -> Callable[[Sequence[float]], bool]:
+        """The hot path as one closure over local names: ``q -> collides`` if ``collides``, else
+        ``q -> not collides`` (its own closure, not a wrapper: one Python call per check).
+
+        PyBullet's arguments are passed by position: keyword parsing costs more than the
+        contact query itself when there are no contacts.
+        """
         set_config, hold = self._set_config, self._hold
         cid, queried, ignore = self.world.client, self._queried, self._ignore
         threshold = -self.margin
         detect, contacts = p.performCollisionDetection, p.getContactPoints
         count = self._count
+        hit, miss = collides, not collides
+        any_body, any_link = -1, -2  # getContactPoints' "no filter" values
 
         def check(q: Sequence[float]) -> bool:
             count[0] += 1
             set_config(q)
             if hold is not None:
                 hold()
-            detect(physicsClientId=cid)
+            detect(cid)
             for body in queried:
-                for c in contacts(bodyA=body, physicsClientId=cid):
+                for c in contacts(body, any_body, any_link, any_link, cid):
                     if c[8] < threshold and (not ignore or c[2] not in ignore):
-                        return True
-            return False
+                        return hit
+            return miss
 
         return check
 

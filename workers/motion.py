@@ -12,27 +12,38 @@ Contracts:
   between two checked states (a max-norm step, unlike OMPL's default L2 fraction of the space
   extent). The defaults are :data:`JOINT_RESOLUTION` (0.05 rad, joints and yaw) and
   :data:`TRANSLATION_RESOLUTION` (0.02 m, base translation); see :func:`default_resolution`.
-  States are checked in bisection order, so colliding edges fail early. The same rule is what
-  :func:`path_is_valid` / :func:`interpolate` apply to a returned path.
+  States are checked in bisection order, so colliding edges fail early, and a state already
+  found valid in the call (an endpoint, a tree vertex) is not checked again as a motion's end.
+  The same rule is what :func:`path_is_valid` / :func:`interpolate` apply to a returned path
+  (all in :mod:`workers.motion_edges`).
 - **Coordinates.** Every coordinate is a bounded real, except the ``wrapped`` ones (a base
   yaw): angles in ``[-pi, pi]`` that turn the shorter way round, as :mod:`common.straight_motion`
   defines a straight motion (the policy file's definition too). With wrapped coordinates the
   OMPL space is a compound of a real-vector space (the others, bounded) and one SO(2) per
   wrapped coordinate, whose interpolation is that same shorter turn.
-- **Direct path first.** If the straight motion start -> goal is valid the planner is not called
-  (``MotionResult.planner == "direct"``), as caelan's ``birrt`` does.
+- **Direct path first, then one via point.** If the straight motion start -> goal is valid the
+  planner is not called (``MotionResult.planner == "direct"``), as caelan's ``birrt`` does;
+  else up to ``via_tries`` paths through one via point are tried
+  (:func:`workers.motion_shortcuts.via_point_path`, ``planner == "via"``) before the planner.
+- **Simplification.** A planner's path is shortened by
+  :func:`workers.motion_shortcuts.shortcut_path`: vertex to vertex, each new motion checked
+  whole, so the result keeps the resolution contract. OMPL's ``simplify()`` does not (its
+  shortcuts cut motions at interpolated points and keep the remainders unchecked), and its
+  vertex-only ``reduceVertices`` draws random pairs, often more checks than the planning; it is
+  kept for spaces with wrapped coordinates, where the greedy shortcut's fewer vertices leave a
+  base's yaw fewer places to be spread evenly (``workers.manip.drive``).
 - **Budget.** ``max_time`` (seconds) bounds the whole call: planning, then simplification in
   what is left of it (capped by ``simplify_time``).
 - **Seeds.** ``seed`` makes a call reproducible: OMPL's RNGs draw their seeds from one process-wide
-  seed generator, which :func:`plan_motion` re-seeds before creating the planner and the
-  simplifier, so every RNG they own is seeded from ``seed`` alone. OMPL logs an error when re-seeded
-  after its first RNG exists; that message is silenced here. Because the generator is process-wide,
-  two threads must not plan at once (``solve()`` holds the GIL anyway; run planners in
-  processes, as workers do).
+  seed generator, which :func:`plan_motion` re-seeds before creating the planner, so every RNG
+  it owns is seeded from ``seed`` alone (the via points come from a ``random.Random(seed)``).
+  OMPL logs an error when re-seeded after its first RNG exists; that message is silenced here.
+  Because the generator is process-wide, two threads must not plan at once (``solve()`` holds
+  the GIL anyway; run planners in processes, as workers do).
 - **Cancellation.** ``cancel`` (a ``threading.Event``) is polled by the planner's termination
-  condition (a Python callable, called between planner iterations) and by the simplifier: setting
-  it from another thread stops the call within one iteration (the callbacks release the GIL between
-  Python bytecodes, so the other thread gets to run).
+  condition (a Python callable, called between planner iterations), between via-point draws and
+  by the simplifier: setting it from another thread stops the call within one iteration (the
+  callbacks release the GIL between Python bytecodes, so the other thread gets to run).
 """
 
 from __future__ import annotations
@@ -41,20 +52,34 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
-from common.straight_motion import deltas, lerp, wrap_angle
+from common.straight_motion import wrap_angle
 from workers import ompl_support
+from workers.motion_edges import (
+    Config,
+    ValidityFn,
+    interpolate,
+    motion_is_valid,
+    path_is_valid,
+    segment_count,
+    segments_are_valid,
+)
+from workers.motion_shortcuts import VIA_TRIES, shortcut_path, via_point_path
+
+__all__ = [
+    "DEFAULT_SIMPLIFY_TIME", "JOINT_RESOLUTION", "TRANSLATION_RESOLUTION", "VIA_TRIES",
+    "MotionResult", "default_resolution", "interpolate", "motion_is_valid", "path_is_valid",
+    "plan_motion", "segment_count", "segments_are_valid",
+]
 
 ob, og, ou = ompl_support.ob, ompl_support.og, ompl_support.ou
 
 log = logging.getLogger(__name__)
 
-Config = tuple[float, ...]
 Limits = Sequence[tuple[float, float]]
-ValidityFn = Callable[[Sequence[float]], bool]
 Status = Literal["solved", "timeout", "cancelled", "invalid_start", "invalid_goal", "out_of_bounds"]
 
 JOINT_RESOLUTION = 0.05
@@ -100,87 +125,6 @@ class MotionResult:
         return self.status == "solved"
 
 
-# -- edges ------------------------------------------------------------------------------------
-
-
-def segment_count(a: Sequence[float], b: Sequence[float], resolution: Sequence[float],
-                  wrapped: Sequence[int] = ()) -> int:
-    """Number of steps ``n`` of the motion ``a -> b`` (see the module's resolution contract)."""
-    return max(1, math.ceil(max(abs(d) / r for d, r in zip(deltas(a, b, wrapped), resolution))
-                            - 1e-12))
-
-
-def _bisection_order(n: int) -> list[int]:
-    """Indices 1..n, the end ``n`` first, then midpoints of ever finer halvings."""
-    order = [n]
-    seen = {0, n}
-    queue = [(0, n)]
-    while queue:
-        next_queue = []
-        for lo, hi in queue:
-            if hi - lo < 2:
-                continue
-            mid = (lo + hi) // 2
-            if mid not in seen:
-                seen.add(mid)
-                order.append(mid)
-            next_queue += [(lo, mid), (mid, hi)]
-        queue = next_queue
-    return order
-
-
-_ORDER_CACHE: dict[int, list[int]] = {}
-"""Memo of :func:`_bisection_order` by step count (a pure function: no behaviour depends on it)."""
-
-
-def motion_is_valid(
-    a: Sequence[float], b: Sequence[float], is_valid: ValidityFn, resolution: Sequence[float],
-    wrapped: Sequence[int] = (),
-) -> bool:
-    """Whether the straight motion ``a -> b`` is valid (``a`` itself is assumed valid)."""
-    n = segment_count(a, b, resolution, wrapped)
-    order = _ORDER_CACHE.get(n)
-    if order is None:
-        order = _bisection_order(n)
-        if n <= 4096:
-            _ORDER_CACHE[n] = order
-    if wrapped:
-        delta = deltas(a, b, wrapped)
-        for i in order:
-            if not is_valid(lerp(a, delta, i / n, wrapped)):
-                return False
-        return True
-    # The arm's hot path: no wrapped coordinate, so no per-state wrapping.
-    delta = [y - x for x, y in zip(a, b)]
-    for i in order:
-        t = i / n
-        if not is_valid([x + d * t for x, d in zip(a, delta)]):
-            return False
-    return True
-
-
-def interpolate(path: Sequence[Sequence[float]], resolution: Sequence[float],
-                wrapped: Sequence[int] = ()) -> Iterator[Config]:
-    """Every state the resolution contract checks along ``path``, in order, endpoints included."""
-    if not path:
-        return
-    yield tuple(path[0])
-    for a, b in zip(path, path[1:]):
-        n = segment_count(a, b, resolution, wrapped)
-        delta = deltas(a, b, wrapped)
-        for i in range(1, n):
-            yield tuple(lerp(a, delta, i / n, wrapped))
-        yield tuple(b)
-
-
-def path_is_valid(
-    path: Sequence[Sequence[float]], is_valid: ValidityFn, resolution: Sequence[float],
-    wrapped: Sequence[int] = (),
-) -> bool:
-    """Whether every state of :func:`interpolate` ``(path, resolution, wrapped)`` is valid."""
-    return all(is_valid(q) for q in interpolate(path, resolution, wrapped))
-
-
 # -- planning ---------------------------------------------------------------------------------
 
 
@@ -201,21 +145,30 @@ class _Counter:
 class _MaxNormMotionValidator(ob.MotionValidator):
     """OMPL motion validator implementing the module's resolution contract.
 
-    Holds only Python callables and numbers, never an OMPL object, so no reference cycle through
-    C++ keeps it (or the world behind ``is_valid``) alive after the call.
+    ``known`` holds the states (as tuples) found valid so far in the call; a motion ending at
+    one does not check its end again (RRTConnect's goal tree ends its motions at tree vertices).
+    Holds only Python callables, numbers and that set, never an OMPL object, so no reference
+    cycle through C++ keeps it (or the world behind ``is_valid``) alive after the call.
     """
 
     def __init__(self, si, access: _StateAccess, is_valid: ValidityFn,
-                 resolution: Sequence[float]) -> None:
+                 resolution: Sequence[float], known: set[Config]) -> None:
         super().__init__(si)
         self.read = access.read
         self.wrapped = access.wrapped
         self.is_valid = is_valid
         self.resolution = resolution
+        self.known = known
 
     def checkMotion(self, s1, s2, *_):  # noqa: N802 (OMPL's name)
-        return motion_is_valid(self.read(s1), self.read(s2), self.is_valid, self.resolution,
-                               self.wrapped)
+        end = tuple(self.read(s2))
+        known = end in self.known
+        if not motion_is_valid(self.read(s1), end, self.is_valid, self.resolution, self.wrapped,
+                               end_valid=known):
+            return False
+        if not known:
+            self.known.add(end)
+        return True
 
 
 class _StateAccess:
@@ -272,16 +225,20 @@ THREADED_PLANNERS = frozenset({"PRM", "PRMstar", "LazyPRM", "LazyPRMstar", "SPAR
 so that thread waits for it forever: these are refused (measured: PRM deadlocks)."""
 
 
-def _simplify(simplifier, path, stop: Callable[[], bool]) -> None:
-    """Shorten ``path`` in place with OMPL's vertex-to-vertex operations only.
+def _stop_simplify(deadline: float, cap: float,
+                   cancel: threading.Event | None) -> Callable[[], bool]:
+    """The simplifier's stop condition: the call's deadline, its own cap, or ``cancel``."""
+    end = min(deadline, cap)
+    return lambda: time.perf_counter() >= end or (cancel is not None and cancel.is_set())
+
+
+def _simplify_in_ompl(simplifier, path, stop: Callable[[], bool]) -> None:
+    """Shorten ``path`` in place with OMPL's vertex-to-vertex operations only (for spaces with
+    wrapped coordinates, whose callers re-spread the yaws of the vertices this keeps).
 
     ``reduceVertices`` and ``collapseCloseVertices`` only ever add edges between existing
     vertices, each checked whole by the motion validator, so the result keeps the resolution
-    contract. OMPL's full ``simplify()`` does not: its shortcutting and B-spline steps cut edges at
-    interpolated points and keep the remainders unchecked, whose grid points were never checked
-    (measured: 2 of 50 cluttered-table paths then had colliding states at the stated resolution).
-    A fixed number of rounds (no time-dependent stopping unless the budget runs out) keeps seeded
-    calls reproducible.
+    contract. A fixed number of rounds keeps seeded calls reproducible.
     """
     if stop():
         return
@@ -307,6 +264,7 @@ def plan_motion(
     simplify: bool = True,
     simplify_time: float = DEFAULT_SIMPLIFY_TIME,
     try_direct: bool = True,
+    via_tries: int = VIA_TRIES,
     cancel: threading.Event | None = None,
     planner_params: Mapping[str, str] | None = None,
     wrapped: Sequence[int] = (),
@@ -318,8 +276,9 @@ def plan_motion(
     ``planner`` is the name of an ``ompl.geometric`` planner (``"RRTConnect"``, ``"RRT"``,
     ``"BITstar"``, ``"KPIECE1"``, ...; not the :data:`THREADED_PLANNERS`) and ``planner_params``
     its OMPL parameters (e.g. ``{"range": "0.5"}``); ``wrapped`` the indices of coordinates that
-    are wrapping angles (``RobotSpec.wrapped``). See the module docstring for the resolution,
-    seed, budget and cancellation contracts.
+    are wrapping angles (``RobotSpec.wrapped``). ``try_direct`` and ``via_tries`` (0: none)
+    control the cheap searches tried before the planner. See the module docstring for the
+    resolution, seed, budget and cancellation contracts.
     """
     t0 = time.perf_counter()
     deadline = t0 + max_time
@@ -345,19 +304,36 @@ def plan_motion(
         return result("invalid_start")
     if not counter(goal):
         return result("invalid_goal")
-    if try_direct and motion_is_valid(start, goal, counter, res, wrapped):
+    if try_direct and motion_is_valid(start, goal, counter, res, wrapped, end_valid=True):
         return result("solved", (start, goal), "direct")
 
     def stop() -> bool:
         return time.perf_counter() >= deadline or (cancel is not None and cancel.is_set())
+
+    if via_tries > 0:
+        via = via_point_path(start, goal, counter, limits, res, seed=seed, tries=via_tries,
+                             wrapped=wrapped, stop=stop)
+        if via is not None:
+            return result("solved", via, "via")
 
     ompl_support.reseed(seed)
     access = _StateAccess(dim, wrapped)
     space = access.space(limits)
     si = ob.SpaceInformation(space)
     read = access.read
-    si.setStateValidityChecker(lambda s: counter(read(s)))
-    validator = _MaxNormMotionValidator(si, access, counter, res)
+    known: set[Config] = {start, goal}
+
+    def state_is_valid(s) -> bool:
+        q = tuple(read(s))
+        if q in known:
+            return True
+        if counter(q):
+            known.add(q)
+            return True
+        return False
+
+    si.setStateValidityChecker(state_is_valid)
+    validator = _MaxNormMotionValidator(si, access, counter, res, known)
     si.setMotionValidator(validator)
     si.setup()
     pdef = ob.ProblemDefinition(si)
@@ -379,16 +355,20 @@ def plan_motion(
         return result(status, (), planner, t_plan)
     path = pdef.getSolutionPath()
     t_simp = 0.0
-    if simplify:
+    if simplify and wrapped:
         t1 = time.perf_counter()
-        simp_deadline = min(deadline, t1 + simplify_time)
-
-        def stop_simplify() -> bool:
-            return time.perf_counter() >= simp_deadline or (cancel is not None and cancel.is_set())
-
-        _simplify(og.PathSimplifier(si), path, stop_simplify)
+        _simplify_in_ompl(og.PathSimplifier(si), path, _stop_simplify(deadline, t1 + simplify_time,
+                                                                      cancel))
         t_simp = time.perf_counter() - t1
     waypoints = [tuple(read(s)) for s in path.getStates()]
     # OMPL paths start and end at copies of our states; keep the exact caller values.
     waypoints[0], waypoints[-1] = start, goal
+    if simplify and not wrapped:
+        t1 = time.perf_counter()
+        # The straight motion start -> goal is known to fail when it was tried.
+        refused = {(0, len(waypoints) - 1)} if try_direct else ()
+        waypoints = shortcut_path(
+            waypoints, counter, res, stop=_stop_simplify(deadline, t1 + simplify_time, cancel),
+            known_invalid=refused)
+        t_simp = time.perf_counter() - t1
     return result("solved", waypoints, planner, t_plan, t_simp)

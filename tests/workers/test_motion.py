@@ -61,7 +61,8 @@ UNIT = ((0.0, 1.0), (0.0, 1.0))
 
 def test_plan_around_a_wall_and_simplify():
     r = plan_motion(
-        (0.1, 0.1), (0.9, 0.1), _wall_2d(True), UNIT, max_time=5.0, seed=1, resolution=(0.01, 0.01)
+        (0.1, 0.1), (0.9, 0.1), _wall_2d(True), UNIT, max_time=5.0, seed=1,
+        resolution=(0.01, 0.01), via_tries=0,
     )
     assert r.solved and r.planner == "RRTConnect"
     assert r.path[0] == (0.1, 0.1) and r.path[-1] == (0.9, 0.1)
@@ -96,6 +97,7 @@ def test_planner_by_name(planner):
         seed=3,
         planner=planner,
         resolution=(0.01, 0.01),
+        via_tries=0,
     )
     assert r.solved and r.planner == planner
     assert path_is_valid(r.path, _wall_2d(True), (0.01, 0.01))
@@ -264,7 +266,7 @@ def test_uav_plans_through_the_window(uav_world, sample_free):
     r = plan_motion(
         start, goal, checker.is_valid, limits, max_time=10.0, seed=0, resolution=resolution
     )
-    assert r.solved and r.planner == "RRTConnect"
+    assert r.solved and r.planner in ("via", "RRTConnect")
     assert path_is_valid(r.path, checker.is_valid, resolution)
     crossing = [q for q in interpolate(r.path, resolution) if abs(q[1]) < 0.05]
     assert crossing and all(0.6 < q[0] < 1.4 and 1.0 < q[2] < 1.8 for q in crossing)

@@ -9,7 +9,8 @@ import textwrap
 PLAN = """
 from workers.motion import plan_motion
 wall = lambda q: not (0.45 <= q[0] <= 0.55 and q[1] < 0.8)
-result = plan_motion((0.1, 0.1), (0.9, 0.1), wall, ((0, 1), (0, 1)), max_time=2.0, seed=1)
+result = plan_motion((0.1, 0.1), (0.9, 0.1), wall, ((0, 1), (0, 1)), max_time=2.0, seed=1,
+                     via_tries=0)
 assert result.solved and result.planner == "RRTConnect"
 """
 
