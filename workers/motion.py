@@ -265,6 +265,7 @@ def plan_motion(
     simplify_time: float = DEFAULT_SIMPLIFY_TIME,
     try_direct: bool = True,
     via_tries: int = VIA_TRIES,
+    cheap_resolution: Sequence[float] | None = None,
     cancel: threading.Event | None = None,
     planner_params: Mapping[str, str] | None = None,
     wrapped: Sequence[int] = (),
@@ -277,15 +278,19 @@ def plan_motion(
     ``"BITstar"``, ``"KPIECE1"``, ...; not the :data:`THREADED_PLANNERS`) and ``planner_params``
     its OMPL parameters (e.g. ``{"range": "0.5"}``); ``wrapped`` the indices of coordinates that
     are wrapping angles (``RobotSpec.wrapped``). ``try_direct`` and ``via_tries`` (0: none)
-    control the cheap searches tried before the planner. See the module docstring for the
-    resolution, seed, budget and cancellation contracts.
+    control the cheap searches tried before the planner, and ``cheap_resolution`` (default
+    ``resolution``) the resolution they check at: a caller that re-checks planned paths at a
+    finer resolution gets direct and via paths checked at that one at once (a colliding
+    candidate is still refused after a few checks in bisection order). See the module docstring
+    for the resolution, seed, budget and cancellation contracts.
     """
     t0 = time.perf_counter()
     deadline = t0 + max_time
     dim = len(limits)
     res = tuple(resolution) if resolution is not None else (JOINT_RESOLUTION,) * dim
-    if len(start) != dim or len(goal) != dim or len(res) != dim:
-        raise ValueError(f"start, goal and resolution must have {dim} coordinates")
+    cheap = res if cheap_resolution is None else tuple(cheap_resolution)
+    if len(start) != dim or len(goal) != dim or len(res) != dim or len(cheap) != dim:
+        raise ValueError(f"start, goal and resolutions must have {dim} coordinates")
     if planner in THREADED_PLANNERS:
         raise ValueError(f"planner {planner} runs its own threads and deadlocks on the GIL")
     if not hasattr(og, planner):
@@ -304,14 +309,14 @@ def plan_motion(
         return result("invalid_start")
     if not counter(goal):
         return result("invalid_goal")
-    if try_direct and motion_is_valid(start, goal, counter, res, wrapped, end_valid=True):
+    if try_direct and motion_is_valid(start, goal, counter, cheap, wrapped, end_valid=True):
         return result("solved", (start, goal), "direct")
 
     def stop() -> bool:
         return time.perf_counter() >= deadline or (cancel is not None and cancel.is_set())
 
     if via_tries > 0:
-        via = via_point_path(start, goal, counter, limits, res, seed=seed, tries=via_tries,
+        via = via_point_path(start, goal, counter, limits, cheap, seed=seed, tries=via_tries,
                              wrapped=wrapped, stop=stop)
         if via is not None:
             return result("solved", via, "via")

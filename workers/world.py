@@ -101,6 +101,9 @@ class World:
     scene: Scene
     robot: RobotModel
     bodies: Mapping[str, int] = field(default_factory=dict)
+    #: Each movable body's role in the collision filters as :func:`attach` last set them
+    #: (``"held"``, ``"riding"`` or ``"obstacle"``), so that it changes only what differs.
+    attached: dict[str, str] = field(default_factory=dict, repr=False)
 
     @property
     def names(self) -> Mapping[int, str]:
@@ -339,8 +342,9 @@ def attach(world: World, held: HeldObject | None,
     """Make ``held`` the object in the gripper (``None``: the gripper is empty), with the
     ``carried`` objects (each with its pose in the held object's frame) riding on it.
 
-    Sets collision groups and gripper pairs for every movable body (so any previous attachment is
-    undone) and moves the held and carried objects to the gripper at the current configuration.
+    Sets collision groups and gripper pairs for every movable body whose role changed since the
+    last call (so any previous attachment is undone) and moves the held and carried objects to
+    the gripper at the current configuration.
     """
     robot = world.robot
     cid = world.client
@@ -348,9 +352,12 @@ def attach(world: World, held: HeldObject | None,
     if riding and held is None:
         raise ValueError("objects can only ride on a held object")
     for name in world.scene.movable_names:
-        bid = world.bodies[name]
         is_held = held is not None and held.name == name
         moves = is_held or name in riding
+        role = "held" if is_held else "riding" if moves else "obstacle"
+        if world.attached.get(name) == role:
+            continue
+        bid = world.bodies[name]
         group, mask = (HELD_GROUP, _HELD_MASK) if moves else (OBSTACLE_GROUP, _OBSTACLE_MASK)
         for link in range(BASE_LINK, p.getNumJoints(bid, physicsClientId=cid)):
             p.setCollisionFilterGroupMask(bid, link, group, mask, physicsClientId=cid)
@@ -358,6 +365,7 @@ def attach(world: World, held: HeldObject | None,
             p.setCollisionFilterPair(
                 robot.body, bid, link, BASE_LINK, 0 if is_held else 1, physicsClientId=cid
             )
+        world.attached[name] = role
     if held is not None:
         for name in (held.name, *riding):
             if name not in world.scene.movable_names:

@@ -153,6 +153,32 @@ def test_held_object_collisions_are_detected(table_world):
         _restore(table_world, name, start_pose)
 
 
+
+def test_attaching_again_changes_only_the_bodies_whose_role_changed(table_world, monkeypatch):
+    """A box held hanging into the divider collides; let go (an obstacle again, left in the
+    divider) it does not (obstacles are not checked against each other); held again it collides
+    again. Attaching what is already attached sets no collision filter."""
+    import workers.world as world_module
+
+    q = _above_divider(table_world)
+    name = "box01"
+    start_pose = object_pose(table_world, name)
+    hang = HeldObject(name, Pose((0.0, 0.0, 0.1)))
+    try:
+        assert CollisionChecker(table_world, hang)(q)
+        assert not CollisionChecker(table_world)(q)
+        assert CollisionChecker(table_world, hang)(q)
+        calls = []
+        real = p.setCollisionFilterGroupMask
+        monkeypatch.setattr(world_module.p, "setCollisionFilterGroupMask",
+                            lambda *a, **k: calls.append(a) or real(*a, **k))
+        CollisionChecker(table_world, hang)
+        assert calls == []
+        attach(table_world, None)
+        assert [a[0] for a in calls] == [table_world.bodies[name]]  # the one body let go
+    finally:
+        _restore(table_world, name, start_pose)
+
 def test_ignored_body_is_not_an_obstacle(table_world):
     # Put box05 where the gripper is at home: a collision, unless box05 is ignored.
     name = "box05"

@@ -2,7 +2,8 @@
 
 An :class:`Arm` is built once per world (:meth:`Arm.of`). It plans at the planner's default
 resolution and re-checks every final motion at :data:`FINE_RESOLUTION`, the resolution
-``stamp validate`` replays at, so a trajectory a refiner returns passes the validator.
+``stamp validate`` replays at, so a trajectory a refiner returns passes the validator (a
+straight or via-point motion is checked at the fine resolution at once, not twice).
 
 - :meth:`Arm.checker`: load a concrete state and get a collision checker with its attachment;
 - :meth:`Arm.ik`: IK for an end-effector pose within :data:`IK_TIME` and the job's deadline,
@@ -50,6 +51,18 @@ MAX_CARTESIAN_JUMP = 0.3
 jumped branches and the end effector would leave the straight line in between."""
 
 Path = tuple[tuple[float, ...], ...]
+
+CHECKED_FINE = frozenset({"direct", "via"})
+"""The planners of :func:`workers.motion.plan_motion` whose paths :meth:`Arm.plan` has checked
+at the fine resolution already (its ``cheap_resolution``): no second pass."""
+
+
+@dataclass(frozen=True)
+class _Planned:
+    """A path of :meth:`Arm._plan` and the planner that found it."""
+
+    path: Path
+    planner: str
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,24 +138,29 @@ class Arm:
         budget = ctx.motion_budget()
         if budget <= 0:
             return None
-        plan = self._plan(q_from, q_to, checker.is_valid, budget, rng.randrange(2**31))
-        if plan is None or not self.path_is_valid(plan, checker):
+        plan = self._plan(q_from, q_to, checker.is_valid, budget, rng.randrange(2**31),
+                          fine_first=True)
+        if plan is None or (plan.planner not in CHECKED_FINE and
+                            not self.path_is_valid(plan.path, checker)):
             return None
-        return plan
+        return plan.path
 
     def _plan(self, q_from: Sequence[float], q_to: Sequence[float], is_valid, budget: float,
-              seed: int) -> Path | None:
-        """OMPL in the arm's joints alone, the base (if any) held at ``q_from``'s."""
+              seed: int, fine_first: bool = False) -> _Planned | None:
+        """A motion in the arm's joints alone, the base (if any) held at ``q_from``'s: straight
+        or through one via point (checked at the fine resolution with ``fine_first``), else
+        OMPL's."""
         n = self.world.robot.spec.base_dims
         base = tuple(q_from[:n])
         if tuple(q_to[:n]) != base:
             raise ValueError("an arm motion keeps the base where it is")
         valid = is_valid if not n else (lambda q: is_valid(base + tuple(q)))
         plan = plan_motion(q_from[n:], q_to[n:], valid, self.limits[n:], max_time=budget,
-                           seed=seed, resolution=self.resolution[n:])
+                           seed=seed, resolution=self.resolution[n:],
+                           cheap_resolution=self.fine[n:] if fine_first else None)
         if not plan.solved:
             return None
-        return tuple(base + tuple(q) for q in plan.path)
+        return _Planned(tuple(base + tuple(q) for q in plan.path), plan.planner)
 
     def cartesian(self, checker: CollisionChecker, q_start: Sequence[float],
                   direction: Sequence[float], distance: float, rng: random.Random,
@@ -186,13 +204,13 @@ class Arm:
             q_goal = ik.config
         else:
             q_goal = tuple(goal)
-        path = self._plan(q_from, q_goal, relaxed.is_valid, max(ctx.motion_budget(), 1e-3),
+        plan = self._plan(q_from, q_goal, relaxed.is_valid, max(ctx.motion_budget(), 1e-3),
                           rng.randrange(2**31))
-        if path is None:
+        if plan is None:
             return ()
         strict = CollisionChecker(self.world, state.held, carried=state.carried())
         hit: dict[str, None] = {}
-        for q in interpolate(path, self.resolution):
+        for q in interpolate(plan.path, self.resolution):
             for name in sorted(strict.colliding_bodies(q)):
                 hit[name] = None
         return tuple(n for n in hit if n in movables and n not in exclude)
