@@ -34,6 +34,20 @@ def test_a_free_straight_path_is_returned_checking_each_state_once():
     assert len(set(rec.seen)) == len(rec.seen)
 
 
+def test_cheap_searches_check_at_their_own_resolution():
+    """With ``cheap_resolution`` finer than the planner's, the straight path is checked at it:
+    every state of the fine path valid, and no state of the coarse one checked besides."""
+    rec = _Recorder(_wall)
+    start, goal = (0.1, 0.1), (0.3, 0.9)  # a straight motion of 0.8 along y
+    r = plan_motion(start, goal, rec, UNIT, max_time=1.0, seed=0, resolution=(0.05, 0.05),
+                    cheap_resolution=(0.01, 0.01))
+    assert r.planner == "direct" and r.path == (start, goal)
+    assert len(rec.seen) == 80 + 1  # 0.8 / 0.01 steps, the start too
+    assert path_is_valid(r.path, _wall, (0.01, 0.01))
+    over = plan_motion((0.1, 0.1), (0.9, 0.1), _Recorder(_wall), UNIT, max_time=2.0, seed=1,
+                       resolution=(0.05, 0.05), cheap_resolution=(0.01, 0.01))
+    assert over.planner == "via" and path_is_valid(over.path, _wall, (0.01, 0.01))
+
 def test_one_via_point_over_the_wall():
     r = plan_motion((0.1, 0.1), (0.9, 0.1), _wall, UNIT, max_time=2.0, seed=1,
                     resolution=(0.01, 0.01))
