@@ -45,7 +45,7 @@ RESULTS = ROOT / "bench" / "results" / "mutation.json"
 COORDINATOR = ["tests/coordinator/test_plan_eval.py", "tests/coordinator/test_policy_dag.py",
                "tests/coordinator/test_frontier_order.py", "tests/coordinator/test_hplan.py",
                "tests/coordinator/test_scheduler.py", "tests/test_policy_tree.py"]
-SSP = ["tests/test_ssp_solver.py", "tests/test_ssp_cli_cases.py"]
+SSP = ["tests/test_ssp_solver.py", "tests/test_ssp_cli_cases.py", "tests/test_ssp_graph.py"]
 VALIDATE = ["tests/workers/test_validate_rejects.py", "tests/workers/test_validate.py",
             "tests/workers/test_replay_world.py", "tests/test_cli_validate.py",
             "tests/workers/test_validate_render.py"]
@@ -55,6 +55,8 @@ GROUNDING = ["tests/test_effects.py", "tests/test_grounding_oracle.py",
              "tests/test_grounding_lazy.py", "tests/test_ssp_solver.py"]
 TESTS = {
     "coordinator/ssp/lao.py": SSP + ["tests/coordinator/test_hplan.py"],
+    "coordinator/ssp/graph.py": SSP + ["tests/test_ssp_graph.py"],
+    "coordinator/ssp/traps.py": SSP,
     "coordinator/ssp/heuristics.py": SSP,
     "coordinator/plan_eval.py": COORDINATOR,
     "coordinator/policy_dag.py": COORDINATOR,

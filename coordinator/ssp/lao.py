@@ -17,12 +17,10 @@ when h-max says the goal is unreachable (exact), else at ``(1, h-max)``: optimis
 (if the true P is 1 then the true C is at least h-max), which keeps the search admissible.
 
 Optimistic P values get stuck in *traps*: sets of states the greedy policy never leaves, with no
-goal among them, whose P backs up to itself. Following FRET-π (Kolobov et al. 2011; Steinmetz et
-al. 2016), when a pass expands no tip we look for strongly connected components of the greedy
-graph that are closed under the greedy actions and hold no goal; such a set is an end component,
-all its states share one optimal P, and that P is the best over the actions leaving the set, so we
-collapse it for the P part of the backup. C is never collapsed: within a set, moving to the
-state with the best exit costs what it costs, and the C part of the backup pays for it.
+goal among them, whose P backs up to itself. When a pass expands no tip, ``traps`` collapses the
+closed goal-free components of the greedy graph for the P part of the backup (FRET-π).
+
+The nodes, their values and transitions live in ``graph.SearchGraph`` (dense ids, flat lists).
 """
 
 from __future__ import annotations
@@ -32,10 +30,12 @@ from collections.abc import Hashable
 from dataclasses import dataclass
 
 from common.grounding import GroundTask
-from coordinator.ssp.heuristics import INFINITY, HMax
+from coordinator.ssp.graph import SearchGraph
+from coordinator.ssp.heuristics import INFINITY
+from coordinator.ssp.traps import TIE, Traps
 
-TIE = 1e-9  # goal probabilities closer than this count as equal when comparing actions
 EPSILON = 1e-10  # convergence: largest change of a value in a pass
+TIME_CHECK = 4096  # expansions between two looks at the clock within a pass
 
 
 class SolverTimeout(Exception):
@@ -68,17 +68,6 @@ class SolveResult:
         return self.policy.get(state if self.horizon is None else (state, steps_left))
 
 
-@dataclass
-class _Node:
-    __slots__ = ("best", "c", "goal", "p", "terminal", "transitions")
-    p: float
-    c: float
-    transitions: list[tuple[float, list[tuple[float, Hashable]], int]] | None
-    best: int  # index into transitions, -1 when none
-    terminal: bool
-    goal: bool
-
-
 class LAOStar:
     """A solver bound to one ground task and one horizon mode; reuses its tables across solves.
 
@@ -92,114 +81,46 @@ class LAOStar:
             raise ValueError("horizon must be >= 0")
         self.task = task
         self.horizon = horizon
-        self.nodes: dict[Hashable, _Node] = {}
-        self.expanded = 0
-        self._hmax = HMax(task) if heuristic == "hmax" else None
-        if heuristic not in ("hmax", "zero"):
-            raise ValueError(f"unknown heuristic '{heuristic}' (hmax or zero)")
-        self._h_cache: dict[int, tuple[float, float]] = {}
-        # FRET-π: node -> frozenset of the collapsed set it belongs to, and that set's exits.
-        self._collapsed: dict[Hashable, frozenset] = {}
-        self._exits: dict[frozenset, list[tuple[Hashable, int]]] = {}
+        self.graph = SearchGraph(task, horizon, heuristic)
+        self.traps = Traps(self.graph)
+        self._stamp = 0  # the last traversal's mark (see SearchGraph.mark)
 
-    # ----------------------------------------------------------------- nodes
+    @property
+    def expanded(self) -> int:
+        return self.graph.expanded
+
     def root_node(self, state: int) -> Hashable:
         return state if self.horizon is None else (state, self.horizon)
 
-    def _state_h(self, state: int) -> tuple[float, float]:
-        """(h-max steps, h-max cost) of a state, cached."""
-        cached = self._h_cache.get(state)
-        if cached is None:
-            if self._hmax is None:
-                cached = (0.0, 0.0) if self.task.applicable(state) or self.task.is_goal(state) else (INFINITY, INFINITY)
-            else:
-                # Reachability comes from the step count, never from the cost: costs as large
-                # as 1e308 add up to infinity in floats without the goal being out of reach.
-                steps = self._hmax.steps(state)
-                unit = self._hmax.unit_cost
-                if steps == INFINITY:
-                    cost = INFINITY
-                elif unit is not None:
-                    cost = steps * unit
-                else:
-                    cost = self._hmax(state)
-                cached = (steps, cost)
-            self._h_cache[state] = cached
-        return cached
-
-    def _node(self, key: Hashable) -> _Node:
-        node = self.nodes.get(key)
-        if node is not None:
-            return node
-        if self.horizon is None:
-            state, left = key, None
-        else:
-            state, left = key
-        if self.task.is_goal(state):
-            node = _Node(1.0, 0.0, None, -1, True, True)
-        elif left == 0:
-            node = _Node(0.0, 0.0, None, -1, True, False)
-        else:
-            steps, cost = self._state_h(state)
-            if steps == INFINITY or (left is not None and steps > left):
-                node = _Node(0.0, 0.0, None, -1, True, False)
-            else:
-                node = _Node(1.0, cost, None, -1, False, False)
-        self.nodes[key] = node
-        return node
-
-    def _expand(self, key: Hashable, node: _Node) -> None:
-        if self.horizon is None:
-            state, child_left = key, None
-        else:
-            state, left = key
-            child_left = left - 1
-        transitions = []
-        for t in self.task.transitions(state):
-            if child_left is None:
-                succ = [(p, s) for p, s in t.successors]
-            else:
-                succ = [(p, (s, child_left)) for p, s in t.successors]
-            for _, child in succ:
-                self._node(child)
-            transitions.append((t.cost, succ, t.action))
-        node.transitions = transitions
-        self.expanded += 1
-        if not transitions:
-            node.terminal = True
-            node.p, node.c, node.best = 0.0, 0.0, -1
-
     # ----------------------------------------------------------------- backups
-    def _q(self, transition: tuple[float, list[tuple[float, Hashable]], int]) -> tuple[float, float]:
-        cost, succ, _ = transition
-        nodes = self.nodes
-        qp = 0.0
-        qc = cost
-        for p, child in succ:
-            n = nodes[child]
-            qp += p * n.p
-            qc += p * n.c
-        return qp, qc
-
-    def _backup(self, key: Hashable, node: _Node) -> tuple[float, float, bool]:
+    def _backup(self, i: int) -> tuple[float, float, bool]:
         """Bellman backup of one expanded node; returns the changes of its P and C, and whether
         its greedy action changed."""
-        old_p = node.p  # read first: a collapsed set writes its P into every member below
+        g = self.graph
+        P, C = g.P, g.C
+        old_p = P[i]  # read first: a collapsed set writes its P into every member below
         best, bp, bc = -1, -1.0, INFINITY
-        for i, t in enumerate(node.transitions):
-            qp, qc = self._q(t)
+        k = 0
+        for cost, succ, _ in g.transitions[i]:
+            qp = 0.0
+            qc = cost
+            for p, child in succ:
+                qp += p * P[child]
+                qc += p * C[child]
             if qp > bp + TIE or (qp >= bp - TIE and qc < bc):
-                best, bp, bc = i, qp, qc
-        group = self._collapsed.get(key)
+                best, bp, bc = k, qp, qc
+            k += 1
+        group = self.traps.collapsed.get(i)
         if group is not None:
-            bp = max((self._q(self.nodes[m].transitions[i])[0] for m, i in self._exits[group]), default=0.0)
+            bp = self.traps.exit_p(group)
             for member in group:
-                self.nodes[member].p = bp
+                P[member] = bp
         if bp <= TIE:  # no way to the goal: a dead end, execution stops here
             bp, bc, best = 0.0, 0.0, -1
-        changes = (abs(bp - old_p), abs(bc - node.c) if bc < INFINITY and node.c < INFINITY else 0.0,
-                   best != node.best)
-        node.p, node.c, node.best = bp, bc, best
+        old_c = C[i]
+        changes = (abs(bp - old_p), abs(bc - old_c) if bc < INFINITY and old_c < INFINITY else 0.0,
+                   best != g.best[i])
+        P[i], C[i], g.best[i] = bp, bc, best
         return changes
 
     # ----------------------------------------------------------------- search
@@ -208,8 +129,7 @@ class LAOStar:
         start = time.perf_counter()
         deadline = start + max_time
         expanded_before = self.expanded
-        root = self.root_node(state)
-        self._node(root)
+        root = self.graph.node(self.root_node(state))
         while True:
             tips, p_residual, c_residual, switched = self._pass(root, deadline)
             # A pass follows the greedy graph as its backups change it, so a pass that expanded
@@ -222,208 +142,150 @@ class LAOStar:
                     break
             if time.perf_counter() > deadline:
                 raise SolverTimeout(f"no convergence within {max_time:g} s")
-        node = self.nodes[root]
-        return SolveResult(root, node.p, node.c, self.greedy_policy(root), self.expanded - expanded_before,
-                           time.perf_counter() - start, self.horizon)
+        g = self.graph
+        return SolveResult(g.keys[root], g.P[root], g.C[root], self.greedy_policy(g.keys[root]),
+                           self.expanded - expanded_before, time.perf_counter() - start, self.horizon)
 
-    def _pass(self, root: Hashable, deadline: float) -> tuple[int, float, float, bool]:
+    def _next_stamp(self) -> int:
+        self._stamp += 1
+        return self._stamp
+
+    def _pass(self, root: int, deadline: float) -> tuple[int, float, float, bool]:
         """One iLAO* pass: depth-first over the greedy graph, expanding tips, backing up in post-order.
 
         Returns the number of tips expanded, the largest changes of P and of C, and whether a
-        greedy action changed.
+        greedy action changed. The backup is written out here (it is what a pass mostly does);
+        ``_backup`` is the same for a fresh tip.
         """
-        nodes = self.nodes
-        visited = {root}
-        stack: list[tuple[Hashable, bool]] = [(root, False)]
+        g = self.graph
+        P, C, BEST, TRANSITIONS, TERMINAL, mark = g.P, g.C, g.best, g.transitions, g.terminal, g.mark
+        collapsed = self.traps.collapsed
+        stamp = self._next_stamp()
+        mark[root] = stamp
+        stack = [root]  # ~i (negative) marks the post-order visit of node i
+        push, pop = stack.append, stack.pop
         tips = 0
         p_residual = c_residual = 0.0
         switched = False
         while stack:
-            key, done = stack.pop()
-            node = nodes[key]
-            if done:
-                dp, dc, changed = self._backup(key, node)
-                p_residual, c_residual = max(p_residual, dp), max(c_residual, dc)
-                switched = switched or changed
-                continue
-            if node.terminal:
-                continue
-            if node.transitions is None:
-                self._expand(key, node)
-                tips += 1
-                if node.terminal:
+            i = pop()
+            if i < 0:
+                i = ~i
+                if collapsed and i in collapsed:
+                    dp, dc, changed = self._backup(i)
+                    p_residual, c_residual = max(p_residual, dp), max(c_residual, dc)
+                    switched = switched or changed
                     continue
-                self._backup(key, node)
-                if tips % 4096 == 0 and time.perf_counter() > deadline:
+                best, bp, bc = -1, -1.0, INFINITY
+                k = 0
+                for cost, succ, _ in TRANSITIONS[i]:
+                    qp = 0.0
+                    qc = cost
+                    for p, child in succ:
+                        qp += p * P[child]
+                        qc += p * C[child]
+                    if qp > bp + TIE or (qp >= bp - TIE and qc < bc):
+                        best, bp, bc = k, qp, qc
+                    k += 1
+                if bp <= TIE:
+                    bp, bc, best = 0.0, 0.0, -1
+                d = bp - P[i]
+                if d < 0.0:
+                    d = -d
+                if d > p_residual:
+                    p_residual = d
+                old_c = C[i]
+                if bc < INFINITY and old_c < INFINITY:
+                    d = bc - old_c
+                    if d < 0.0:
+                        d = -d
+                    if d > c_residual:
+                        c_residual = d
+                if best != BEST[i]:
+                    switched = True
+                    BEST[i] = best
+                P[i] = bp
+                C[i] = bc
+                continue
+            if TERMINAL[i]:
+                continue
+            transitions = TRANSITIONS[i]
+            if transitions is None:
+                g.expand(i)
+                tips += 1
+                if TERMINAL[i]:
+                    continue
+                self._backup(i)
+                if tips % TIME_CHECK == 0 and time.perf_counter() > deadline:
                     raise SolverTimeout("time budget used up while expanding")
                 continue
-            stack.append((key, True))
-            for child in self._greedy_children(key, node):
-                if child not in visited:
-                    visited.add(child)
-                    stack.append((child, False))
+            push(~i)
+            best = BEST[i]
+            if best >= 0:
+                for _, child in transitions[best][1]:
+                    if mark[child] != stamp:
+                        mark[child] = stamp
+                        push(child)
+            if collapsed and i in collapsed:
+                for child in self.traps.extra_children(i, collapsed[i]):
+                    if mark[child] != stamp:
+                        mark[child] = stamp
+                        stack.append(child)
         return tips, p_residual, c_residual, switched
 
-    def _greedy_children(self, key: Hashable, node: _Node) -> list[Hashable]:
+    def _greedy_children(self, i: int) -> list[int]:
         """The successors a pass visits below an expanded node: those of its greedy action and,
-        for a member of a collapsed set, the set's other members and its best exit's successors.
-        A member's greedy action may stay inside the set (a self-loop, while the set's P is still
-        falling towards its best exit's), but the set's value comes from that exit, so what lies
-        beyond it must keep being backed up and expanded."""
-        children = [] if node.best < 0 else [c for _, c in node.transitions[node.best][1]]
-        group = self._collapsed.get(key)
+        for a member of a collapsed set, the set's other members and its best exit's successors."""
+        g = self.graph
+        best = g.best[i]
+        children = [] if best < 0 else [c for _, c in g.transitions[i][best][1]]
+        group = self.traps.collapsed.get(i)
         if group is not None:
-            children += [m for m in group if m != key] + self._best_exit_successors(group)
+            children += self.traps.extra_children(i, group)
         return children
 
-    def _has_tips(self, root: Hashable) -> bool:
+    def _has_tips(self, root: int) -> bool:
         """Whether the greedy graph from ``root`` reaches a node not yet expanded."""
+        g = self.graph
+        stamp = self._next_stamp()
+        g.mark[root] = stamp
         stack = [root]
-        seen = {root}
         while stack:
-            key = stack.pop()
-            node = self.nodes[key]
-            if node.terminal:
+            i = stack.pop()
+            if g.terminal[i]:
                 continue
-            if node.transitions is None:
+            if g.transitions[i] is None:
                 return True
-            for child in self._greedy_children(key, node):
-                if child not in seen:
-                    seen.add(child)
+            for child in self._greedy_children(i):
+                if g.mark[child] != stamp:
+                    g.mark[child] = stamp
                     stack.append(child)
         return False
 
     def greedy_policy(self, root: Hashable) -> dict[Hashable, int]:
-        """The greedy solution graph from ``root``: node -> action index."""
+        """The greedy solution graph from node ``root``: node -> action index."""
+        g = self.graph
         policy: dict[Hashable, int] = {}
-        stack = [root]
-        seen = {root}
+        start = g.ids[root]
+        stack = [start]
+        seen = {start}
         while stack:
-            key = stack.pop()
-            node = self.nodes[key]
-            if node.terminal or node.best < 0 or node.transitions is None:
+            i = stack.pop()
+            if g.terminal[i] or g.best[i] < 0 or g.transitions[i] is None:
                 continue
-            cost, succ, action = node.transitions[node.best]
-            policy[key] = action
+            _, succ, action = g.transitions[i][g.best[i]]
+            policy[g.keys[i]] = action
             for _, child in succ:
                 if child not in seen:
                     seen.add(child)
                     stack.append(child)
         return policy
 
-    # ----------------------------------------------------------------- traps
-    def _eliminate_traps(self, root: Hashable) -> bool:
+    def _eliminate_traps(self, root: int) -> bool:
         """Collapse closed, goal-free SCCs of the greedy graph; True when one was new."""
         if self.horizon is not None:
             return False  # (state, steps left) graphs are acyclic: no traps
-        graph: dict[Hashable, list[Hashable]] = {}
-        stack = [root]
-        seen = {root}
-        while stack:
-            key = stack.pop()
-            node = self.nodes[key]
-            if node.terminal or node.best < 0:
-                graph[key] = []
-                continue
-            group = self._collapsed.get(key)
-            if group is None:
-                children = [child for _, child in node.transitions[node.best][1]]
-            else:
-                # A collapsed set acts as one state whose greedy action is its best exit.
-                children = [m for m in group if m != key] + self._best_exit_successors(group)
-            graph[key] = children
-            for child in children:
-                if child not in seen:
-                    seen.add(child)
-                    stack.append(child)
-        changed = False
-        for component in _strongly_connected(graph, root):
-            members = frozenset(component)
-            first = self.nodes[component[0]]
-            if first.terminal or first.p <= 0.0:
-                continue
-            closed = all(child in members for m in component for child in graph[m])
-            if len(component) == 1 and component[0] not in graph[component[0]]:
-                continue
-            if not closed or self._collapsed.get(component[0]) == members:
-                continue
-            self._collapse(members)
-            changed = True
-        return changed
-
-    def _best_exit_successors(self, group: frozenset) -> list[Hashable]:
-        exits = self._exits[group]
-        if not exits:
-            return []
-        member, index = max(exits, key=lambda e: self._q(self.nodes[e[0]].transitions[e[1]])[0])
-        return [child for _, child in self.nodes[member].transitions[index][1]]
-
-    def _collapse(self, members: frozenset) -> None:
-        group = set(members)
-        for m in members:  # absorb earlier collapsed sets these states belong to
-            old = self._collapsed.get(m)
-            if old is not None:
-                group |= old
-        group = frozenset(group)
-        exits = []
-        for m in group:
-            for i, (_, succ, _) in enumerate(self.nodes[m].transitions):
-                if any(child not in group for _, child in succ):
-                    exits.append((m, i))
-        for m in group:
-            self._collapsed[m] = group
-        self._exits[group] = exits
-        best = max((self._q(self.nodes[m].transitions[i])[0] for m, i in exits), default=0.0)
-        for m in group:
-            node = self.nodes[m]
-            node.p = best
-            if best <= TIE:
-                node.p, node.c, node.best, node.terminal = 0.0, 0.0, -1, True
-
-
-def _strongly_connected(graph: dict[Hashable, list[Hashable]], root: Hashable) -> list[list[Hashable]]:
-    """Tarjan's algorithm, iterative (greedy graphs can be deep)."""
-    index: dict[Hashable, int] = {}
-    low: dict[Hashable, int] = {}
-    on_stack: set[Hashable] = set()
-    stack: list[Hashable] = []
-    result: list[list[Hashable]] = []
-    counter = 0
-    work = [(root, 0)]
-    while work:
-        v, i = work.pop()
-        if i == 0:
-            index[v] = low[v] = counter
-            counter += 1
-            stack.append(v)
-            on_stack.add(v)
-        children = graph.get(v, [])
-        recurse = False
-        while i < len(children):
-            w = children[i]
-            i += 1
-            if w not in index:
-                work.append((v, i))
-                work.append((w, 0))
-                recurse = True
-                break
-            if w in on_stack:
-                low[v] = min(low[v], index[w])
-        if recurse:
-            continue
-        if low[v] == index[v]:
-            component = []
-            while True:
-                w = stack.pop()
-                on_stack.discard(w)
-                component.append(w)
-                if w == v:
-                    break
-            result.append(component)
-        if work:
-            parent = work[-1][0]
-            low[parent] = min(low[parent], low[v])
-    return result
+        return self.traps.eliminate(root)
 
 
 def solve(task: GroundTask, state: int | None = None, horizon: int | None = None,

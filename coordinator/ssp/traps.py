@@ -1,0 +1,147 @@
+"""Trap elimination for the P part of the backup (FRET-π, Kolobov et al. 2011; Steinmetz et al. 2016).
+
+A trap is a set of states the greedy policy never leaves, with no goal among them, whose
+optimistic P backs up to itself. When the greedy graph is closed over a goal-free strongly
+connected component, that component is an end component: all its states share one optimal P, the
+best over the actions leaving the set, so the set is collapsed for the P part of the backup.
+C is never collapsed: within a set, moving to the state with the best exit costs what it costs.
+"""
+
+from __future__ import annotations
+
+from coordinator.ssp.graph import SearchGraph
+
+TIE = 1e-9  # goal probabilities closer than this count as equal when comparing actions
+
+
+class Traps:
+    """The collapsed sets of one search graph: node id -> its set, and each set's exits."""
+
+    def __init__(self, graph: SearchGraph) -> None:
+        self.graph = graph
+        self.collapsed: dict[int, frozenset[int]] = {}
+        self.exits: dict[frozenset[int], list[tuple[int, int]]] = {}
+
+    def exit_p(self, group: frozenset[int]) -> float:
+        """The set's P: the best P over the transitions leaving it (0 without any)."""
+        g = self.graph
+        return max((g.q(g.transitions[m][i])[0] for m, i in self.exits[group]), default=0.0)
+
+    def extra_children(self, i: int, group: frozenset[int]) -> list[int]:
+        """What a traversal visits below member ``i`` besides its greedy successors: the set's
+        other members and its best exit's successors. A member's greedy action may stay inside
+        the set (a self-loop, while the set's P is still falling towards its best exit's), but the
+        set's value comes from that exit, so what lies beyond it must keep being backed up."""
+        return [m for m in group if m != i] + self.best_exit_successors(group)
+
+    def best_exit_successors(self, group: frozenset[int]) -> list[int]:
+        exits = self.exits[group]
+        if not exits:
+            return []
+        g = self.graph
+        member, index = max(exits, key=lambda e: g.q(g.transitions[e[0]][e[1]])[0])
+        return [child for _, child in g.transitions[member][index][1]]
+
+    def eliminate(self, root: int) -> bool:
+        """Collapse closed, goal-free SCCs of the greedy graph from ``root``; True when one was new."""
+        g = self.graph
+        edges: dict[int, list[int]] = {}
+        stack = [root]
+        seen = {root}
+        while stack:
+            i = stack.pop()
+            if g.terminal[i] or g.best[i] < 0:
+                edges[i] = []
+                continue
+            group = self.collapsed.get(i)
+            if group is None:
+                children = [child for _, child in g.transitions[i][g.best[i]][1]]
+            else:
+                # A collapsed set acts as one state whose greedy action is its best exit.
+                children = self.extra_children(i, group)
+            edges[i] = children
+            for child in children:
+                if child not in seen:
+                    seen.add(child)
+                    stack.append(child)
+        changed = False
+        for component in strongly_connected(edges, root):
+            members = frozenset(component)
+            first = component[0]
+            if g.terminal[first] or g.P[first] <= 0.0:
+                continue
+            closed = all(child in members for m in component for child in edges[m])
+            if len(component) == 1 and first not in edges[first]:
+                continue
+            if not closed or self.collapsed.get(first) == members:
+                continue
+            self._collapse(members)
+            changed = True
+        return changed
+
+    def _collapse(self, members: frozenset[int]) -> None:
+        g = self.graph
+        merged = set(members)
+        for m in members:  # absorb earlier collapsed sets these states belong to
+            old = self.collapsed.get(m)
+            if old is not None:
+                merged |= old
+        group = frozenset(merged)
+        exits = []
+        for m in group:
+            for i, (_, succ, _) in enumerate(g.transitions[m]):
+                if any(child not in group for _, child in succ):
+                    exits.append((m, i))
+        for m in group:
+            self.collapsed[m] = group
+        self.exits[group] = exits
+        best = self.exit_p(group)
+        for m in group:
+            g.P[m] = best
+            if best <= TIE:
+                g.P[m], g.C[m], g.best[m], g.terminal[m] = 0.0, 0.0, -1, True
+
+
+def strongly_connected(edges: dict[int, list[int]], root: int) -> list[list[int]]:
+    """Tarjan's algorithm, iterative (greedy graphs can be deep)."""
+    index: dict[int, int] = {}
+    low: dict[int, int] = {}
+    on_stack: set[int] = set()
+    stack: list[int] = []
+    result: list[list[int]] = []
+    counter = 0
+    work = [(root, 0)]
+    while work:
+        v, i = work.pop()
+        if i == 0:
+            index[v] = low[v] = counter
+            counter += 1
+            stack.append(v)
+            on_stack.add(v)
+        children = edges.get(v, [])
+        recurse = False
+        while i < len(children):
+            w = children[i]
+            i += 1
+            if w not in index:
+                work.append((v, i))
+                work.append((w, 0))
+                recurse = True
+                break
+            if w in on_stack:
+                low[v] = min(low[v], index[w])
+        if recurse:
+            continue
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            result.append(component)
+        if work:
+            parent = work[-1][0]
+            low[parent] = min(low[parent], low[v])
+    return result

@@ -1,0 +1,130 @@
+"""The solver's search graph (dense node ids, flat value lists) and its pass on small hand-made tasks."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from common.grounding import ground
+from common.ppddl import load
+from coordinator.ssp import LAOStar
+from coordinator.ssp.graph import SearchGraph
+from tests.reference_vi import reachable_states, reference_values
+from tests.test_ssp_solver import problems
+
+BUDGET_S = 10.0
+"""Seconds any one solve here may take (each takes milliseconds)."""
+
+COIN = """
+(define (domain coin)
+  (:requirements :probabilistic-effects :negative-preconditions)
+  (:predicates (heads) (tails) (stuck))
+  (:action flip :parameters () :precondition (not (stuck))
+    :effect (probabilistic 1/2 (heads) 1/4 (tails) 1/4 (and (heads) (tails))))
+  (:action jam :parameters () :precondition (not (stuck)) :effect (stuck)))
+(define (problem toss) (:domain coin) (:init) (:goal (heads)))
+"""
+"""Flip: heads, tails or both; jam: no action applies afterwards."""
+
+
+def test_nodes_are_numbered_once_and_transitions_name_successors_by_id(write_pddl):
+    task = ground(load([write_pddl("coin.pddl", COIN)]))
+    graph = SearchGraph(task, None, "hmax")
+    root = graph.node(task.init)
+    assert graph.node(task.init) == root == 0 and len(graph) == 1
+    assert (graph.P[root], graph.C[root], graph.terminal[root]) == (1.0, 1.0, False)  # h-max 1
+    graph.expand(root)
+    flip, jam = sorted(graph.transitions[root], key=lambda t: task.actions[t[2]].schema)
+    assert flip[0] == jam[0] == 1.0
+    by_state = {graph.states[child]: p for p, child in flip[1]}
+    heads, tails = task.state_from_atoms(["(heads)"]), task.state_from_atoms(["(tails)"])
+    assert by_state == {heads: 0.5, tails: 0.25, heads | tails: 0.25}
+    for _, child in flip[1]:
+        assert graph.keys[child] == graph.states[child] and graph.ids[graph.keys[child]] == child
+        assert graph.goal[child] == task.is_goal(graph.states[child])
+        assert graph.terminal[child] == graph.goal[child]  # a goal stops; the others are tips
+    (_, stuck), = jam[1]
+    assert not graph.terminal[stuck] and graph.P[stuck] == 1.0  # h-max ignores the missing action
+    graph.expand(stuck)  # no action applies: a dead end at (0, 0)
+    assert graph.transitions[stuck] == () and graph.terminal[stuck]
+    assert (graph.P[stuck], graph.C[stuck], graph.best[stuck]) == (0.0, 0.0, -1)
+    assert graph.expanded == 2
+
+
+def test_horizon_nodes_are_state_and_steps_left_pairs(write_pddl):
+    task = ground(load([write_pddl("coin.pddl", COIN)]))
+    graph = SearchGraph(task, 1, "hmax")
+    root = graph.node((task.init, 1))
+    graph.expand(root)
+    children = {graph.keys[c] for t in graph.transitions[root] for _, c in t[1]}
+    assert all(left == 0 for _, left in children)
+    for key in children:  # one step used up: goals stay goals, the rest is over
+        i = graph.ids[key]
+        assert graph.terminal[i] and graph.P[i] == (1.0 if graph.goal[i] else 0.0)
+
+
+CHAIN = """
+(define (domain chain)
+  (:requirements :typing)
+  (:types cell)
+  (:predicates (at ?c - cell) (next ?a ?b - cell))
+  (:action step :parameters (?a ?b - cell) :precondition (and (at ?a) (next ?a ?b))
+    :effect (and (not (at ?a)) (at ?b))))
+(define (problem walk) (:domain chain) (:objects c0 c1 c2 c3 c4 c5 c6 c7 - cell)
+  (:init (at c0) (next c0 c1) (next c1 c2) (next c2 c3) (next c3 c4) (next c4 c5) (next c5 c6)
+         (next c6 c7))
+  (:goal (at c7)))
+"""
+"""A corridor of seven steps."""
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(text=problems())
+def test_initial_values_are_optimistic(write_pddl, text):
+    """Every node starts at a value no worse than its optimum: P 1 unless the goal is out of
+    reach (then P 0 is exact), and C at most the optimal cost where the optimal P is 1."""
+    task = ground(load([write_pddl("random.pddl", text)]))
+    graph = SearchGraph(task, None, "hmax")
+    for state in reachable_states(task, task.init):
+        i = graph.node(state)
+        probability, cost = reference_values(task, state)
+        if graph.P[i] == 0.0:
+            assert probability == pytest.approx(0.0, abs=1e-9)
+        elif probability >= 1.0 - 1e-9:
+            assert graph.C[i] <= cost + 1e-9
+
+
+@given(text=problems())
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+def test_reused_solver_agrees_from_every_reachable_state(write_pddl, text):
+    """One solver, many starts (as the coordinator replans): each agrees with value iteration."""
+    task = ground(load([write_pddl("random.pddl", text)]))
+    solver = LAOStar(task)
+    for state in sorted(reachable_states(task, task.init))[:8]:
+        result = solver.solve(state, max_time=BUDGET_S)
+        assert (result.goal_probability, result.expected_cost) == pytest.approx(
+            reference_values(task, state), rel=1e-6, abs=1e-6)
+
+
+@pytest.mark.parametrize("bad", ["lmcut", ""])
+def test_unknown_heuristic_is_refused(write_pddl, bad):
+    task = ground(load([write_pddl("coin.pddl", COIN)]))
+    with pytest.raises(ValueError, match="unknown heuristic"):
+        LAOStar(task, heuristic=bad)
+
+
+@pytest.mark.parametrize("heuristic", ["hmax", "zero"])
+def test_both_heuristics_give_the_same_values(write_pddl, heuristic):
+    task = ground(load([write_pddl("chain.pddl", CHAIN)]))
+    result = LAOStar(task, heuristic=heuristic).solve(task.init, max_time=BUDGET_S)
+    assert (result.goal_probability, result.expected_cost) == (1.0, 7.0)
+
+
+@given(st.integers(0, 9))
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+def test_horizon_shorter_than_the_corridor_gives_probability_zero(write_pddl, horizon):
+    task = ground(load([write_pddl("chain.pddl", CHAIN)]))
+    result = LAOStar(task, horizon=horizon).solve(task.init, max_time=BUDGET_S)
+    assert result.goal_probability == (1.0 if horizon >= 7 else 0.0)
+    assert result.expected_cost == (7.0 if horizon >= 7 else 0.0)
