@@ -7,6 +7,7 @@ import random
 
 import pytest
 
+from tests.workers.recorder import Recorder
 from workers.motion_edges import (
     interpolate,
     motion_is_valid,
@@ -19,15 +20,6 @@ from workers.motion_edges import (
 def _linear(a, b, is_valid, resolution) -> bool:
     """The reference: every state of the motion, in order."""
     return all(is_valid(q) for q in list(interpolate([a, b], resolution))[1:])
-
-
-class _Recorder:
-    def __init__(self, is_valid):
-        self.is_valid, self.seen = is_valid, []
-
-    def __call__(self, q):
-        self.seen.append(tuple(q))
-        return self.is_valid(q)
 
 
 def _boxes(rng: random.Random, k: int):
@@ -50,7 +42,7 @@ def test_bisection_finds_the_same_collisions_as_a_linear_sweep(seed):
         b = (rng.uniform(0, 1), rng.uniform(0, 1))
         if not free(a):
             continue
-        rec = _Recorder(free)
+        rec = Recorder(free)
         verdict = motion_is_valid(a, b, rec, res)
         assert verdict == _linear(a, b, free, res)
         assert len(rec.seen) == len(set(rec.seen))  # no state twice
@@ -60,13 +52,13 @@ def test_bisection_finds_the_same_collisions_as_a_linear_sweep(seed):
 
 def test_a_collision_in_the_middle_is_found_in_one_check_after_the_end():
     wall = lambda q: not (0.49 <= q[0] <= 0.51)  # noqa: E731
-    rec = _Recorder(wall)
+    rec = Recorder(wall)
     assert not motion_is_valid((0.0,), (1.0,), rec, (0.01,))
     assert len(rec.seen) == 2  # the end, then the midpoint
 
 
 def test_end_valid_skips_exactly_the_end():
-    rec = _Recorder(lambda q: True)
+    rec = Recorder(lambda q: True)
     assert motion_is_valid((0.0,), (1.0,), rec, (0.1,), end_valid=True)
     assert sorted(round(q[0], 9) for q in rec.seen) == [round(0.1 * k, 9) for k in range(1, 10)]
 
@@ -83,14 +75,14 @@ def test_segments_agree_with_their_motions_and_reject_early():
         assert segments_are_valid(path, free, res) == expected
     # A collision in the middle of the second motion: found before the first is checked whole.
     wall = lambda q: not (1.49 <= q[0] <= 1.51)  # noqa: E731
-    rec = _Recorder(wall)
+    rec = Recorder(wall)
     assert not segments_are_valid([(0.0,), (1.0,), (2.0,)], rec, (0.01,))
     assert len(rec.seen) == 2
     assert segment_count((0.0,), (1.0,), (0.01,)) == 100
 
 
 def test_segments_check_every_state_but_the_vertices():
-    rec = _Recorder(lambda q: True)
+    rec = Recorder(lambda q: True)
     path = [(0.0, 0.0), (0.3, 0.0), (0.3, 0.2)]
     assert segments_are_valid(path, rec, (0.05, 0.05))
     expected = set(interpolate(path, (0.05, 0.05))) - set(path)

@@ -3,6 +3,7 @@ shortcut, and what they cost in checks (counted, not timed)."""
 
 from __future__ import annotations
 
+from tests.workers.recorder import Recorder
 from workers.motion import plan_motion, segment_count
 from workers.motion_edges import path_is_valid
 from workers.motion_shortcuts import shortcut_path, via_point_path
@@ -15,17 +16,8 @@ def _wall(q) -> bool:
     return not (0.45 <= q[0] <= 0.55 and q[1] < 0.8)
 
 
-class _Recorder:
-    def __init__(self, is_valid):
-        self.is_valid, self.seen = is_valid, []
-
-    def __call__(self, q):
-        self.seen.append(tuple(q))
-        return self.is_valid(q)
-
-
 def test_a_free_straight_path_is_returned_checking_each_state_once():
-    rec = _Recorder(_wall)
+    rec = Recorder(_wall)
     start, goal = (0.1, 0.1), (0.3, 0.9)
     r = plan_motion(start, goal, rec, UNIT, max_time=1.0, seed=0, resolution=(0.01, 0.01))
     assert r.planner == "direct" and r.path == (start, goal)
@@ -37,14 +29,14 @@ def test_a_free_straight_path_is_returned_checking_each_state_once():
 def test_cheap_searches_check_at_their_own_resolution():
     """With ``cheap_resolution`` finer than the planner's, the straight path is checked at it:
     every state of the fine path valid, and no state of the coarse one checked besides."""
-    rec = _Recorder(_wall)
+    rec = Recorder(_wall)
     start, goal = (0.1, 0.1), (0.3, 0.9)  # a straight motion of 0.8 along y
     r = plan_motion(start, goal, rec, UNIT, max_time=1.0, seed=0, resolution=(0.05, 0.05),
                     cheap_resolution=(0.01, 0.01))
     assert r.planner == "direct" and r.path == (start, goal)
     assert len(rec.seen) == 80 + 1  # 0.8 / 0.01 steps, the start too
     assert path_is_valid(r.path, _wall, (0.01, 0.01))
-    over = plan_motion((0.1, 0.1), (0.9, 0.1), _Recorder(_wall), UNIT, max_time=2.0, seed=1,
+    over = plan_motion((0.1, 0.1), (0.9, 0.1), Recorder(_wall), UNIT, max_time=2.0, seed=1,
                        resolution=(0.05, 0.05), cheap_resolution=(0.01, 0.01))
     assert over.planner == "via" and path_is_valid(over.path, _wall, (0.01, 0.01))
 
@@ -61,13 +53,13 @@ def test_one_via_point_over_the_wall():
 
 def test_via_point_gives_up_after_its_tries():
     closed = lambda q: not (0.45 <= q[0] <= 0.55)  # noqa: E731  (no way round)
-    rec = _Recorder(closed)
+    rec = Recorder(closed)
     assert via_point_path((0.1, 0.1), (0.9, 0.1), rec, UNIT, (0.01, 0.01), seed=0,
                           tries=20) is None
     # One check per draw, a few more for a valid draw (its motions are refused early): far
     # fewer than the motions' 2 x ~80 states each.
     assert 20 <= len(rec.seen) <= 20 * 10
-    stopped = _Recorder(closed)
+    stopped = Recorder(closed)
     assert via_point_path((0.1, 0.1), (0.9, 0.1), stopped, UNIT, (0.01, 0.01), seed=0,
                           stop=lambda: True) is None
     assert stopped.seen == []
@@ -76,7 +68,7 @@ def test_via_point_gives_up_after_its_tries():
 def test_planner_paths_check_each_vertex_once():
     """With the via points off, RRTConnect and the shortcut: no vertex of the returned path
     (tree vertices, start and goal) is checked twice."""
-    rec = _Recorder(_wall)
+    rec = Recorder(_wall)
     r = plan_motion((0.1, 0.1), (0.9, 0.1), rec, UNIT, max_time=2.0, seed=4,
                     resolution=(0.01, 0.01), via_tries=0)
     assert r.solved and r.planner == "RRTConnect"
@@ -99,6 +91,6 @@ def test_shortcut_keeps_only_the_vertices_it_needs():
 
 def test_shortcut_stops_keeping_the_rest_of_the_path():
     path = [(0.1, 0.1), (0.2, 0.5), (0.3, 0.1), (0.9, 0.1)]
-    rec = _Recorder(lambda q: True)
+    rec = Recorder(lambda q: True)
     assert shortcut_path(path, rec, (0.01, 0.01), stop=lambda: True) == path
     assert rec.seen == []
