@@ -161,7 +161,24 @@ def test_random_problems_agree_with_brute_force(write_pddl, text, horizon):
     assert result.expected_cost == pytest.approx(cost, rel=1e-6, abs=1e-6)
 
 
-def _finite_horizon_values(task, horizon):
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(text=problems(), horizon=st.integers(1, 6), order=st.randoms(use_true_random=False))
+def test_one_finite_horizon_solver_reused_from_every_state_agrees_with_brute_force(
+        write_pddl, text, horizon, order):
+    """A solver keeps what it settled across solves (the coordinator replans from mid-tree
+    states with the same one): every later solve, from any state, still gets the exact values."""
+    task = ground(load([write_pddl("random.pddl", text)]))
+    solver = LAOStar(task, horizon=horizon)
+    states = list(range(1 << len(task.atoms)))
+    order.shuffle(states)
+    for state in states:
+        result = solver.solve(state, max_time=5)
+        probability, cost = _finite_horizon_values(task, horizon, state)
+        assert result.goal_probability == pytest.approx(probability, abs=1e-6)
+        assert result.expected_cost == pytest.approx(cost, rel=1e-6, abs=1e-6)
+
+
+def _finite_horizon_values(task, horizon, state=None):
     """Backward induction over (state, steps left) for the lexicographic objective."""
     from functools import lru_cache
 
@@ -179,7 +196,7 @@ def _finite_horizon_values(task, horizon):
                 best = (p, c)
         return best if best[0] > 1e-9 else (0.0, 0.0)
 
-    return value(task.init, horizon)
+    return value(task.init if state is None else state, horizon)
 
 
 JUMPS = """

@@ -42,6 +42,7 @@ class SearchGraph:
         self.transitions: list[tuple[Transition, ...] | None] = []
         self.terminal: list[bool] = []
         self.goal: list[bool] = []
+        self.solved: list[bool] = []  # the value is exact and final (lao.py's labels)
         self.mark: list[int] = []  # scratch for traversals: the stamp of the last one that saw it
         self.expanded = 0
         self._hmax = HMax(task) if heuristic == "hmax" else None
@@ -84,6 +85,7 @@ class SearchGraph:
         self.P.append(p)
         self.C.append(c)
         self.terminal.append(terminal)
+        self.solved.append(terminal)
         self.goal.append(goal)
         return i
 
@@ -137,7 +139,7 @@ class SearchGraph:
         self.transitions[i] = tuple(transitions)
         self.expanded += 1
         if not transitions:
-            self.terminal[i] = True
+            self.terminal[i] = self.solved[i] = True
             self.P[i], self.C[i], self.best[i] = 0.0, 0.0, -1
 
     def q(self, transition: Transition) -> tuple[float, float]:

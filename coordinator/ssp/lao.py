@@ -20,6 +20,14 @@ Optimistic P values get stuck in *traps*: sets of states the greedy policy never
 goal among them, whose P backs up to itself. When a pass expands no tip, ``traps`` collapses the
 closed goal-free components of the greedy graph for the P part of the backup (FRET-π).
 
+Solved labels (as AO* and LRTDP have): a node is *solved* once its greedy action's successors
+all are (goals and dead ends are). Its value is then exact: that action's Q is exact, every other
+Q is optimistic, and the greedy action beat them. Solved nodes are never entered or backed up
+again, by this solve or a later one, so a pass walks only the unsettled part of the greedy graph.
+Nodes on a cycle never get a label (a successor is still open when the node is backed up), so the
+cyclic part converges as before. Under a horizon the graph is acyclic, and a pass also goes on
+below a tip it has just expanded instead of waiting for the next pass.
+
 The nodes, their values and transitions live in ``graph.SearchGraph`` (dense ids, flat lists).
 """
 
@@ -154,11 +162,12 @@ class LAOStar:
         """One iLAO* pass: depth-first over the greedy graph, expanding tips, backing up in post-order.
 
         Returns the number of tips expanded, the largest changes of P and of C, and whether a
-        greedy action changed. The backup is written out here (it is what a pass mostly does);
-        ``_backup`` is the same for a fresh tip.
+        greedy action changed. The backup and the solved label (module docstring) are written
+        out here (they are what a pass mostly does); ``_backup`` is the same for a fresh tip.
         """
         g = self.graph
         P, C, BEST, TRANSITIONS, TERMINAL, mark = g.P, g.C, g.best, g.transitions, g.terminal, g.mark
+        SOLVED = g.solved
         collapsed = self.traps.collapsed
         stamp = self._next_stamp()
         mark[root] = stamp
@@ -167,6 +176,7 @@ class LAOStar:
         tips = 0
         p_residual = c_residual = 0.0
         switched = False
+        deep = self.horizon is not None  # acyclic: a fresh tip's greedy children in this pass too
         while stack:
             i = pop()
             if i < 0:
@@ -206,8 +216,16 @@ class LAOStar:
                     BEST[i] = best
                 P[i] = bp
                 C[i] = bc
+                if best < 0:
+                    SOLVED[i] = True
+                else:
+                    for _, child in TRANSITIONS[i][best][1]:
+                        if not SOLVED[child]:
+                            break
+                    else:
+                        SOLVED[i] = True
                 continue
-            if TERMINAL[i]:
+            if SOLVED[i]:
                 continue
             transitions = TRANSITIONS[i]
             if transitions is None:
@@ -218,7 +236,9 @@ class LAOStar:
                 self._backup(i)
                 if tips % TIME_CHECK == 0 and time.perf_counter() > deadline:
                     raise SolverTimeout("time budget used up while expanding")
-                continue
+                if not deep:
+                    continue
+                transitions = TRANSITIONS[i]
             push(~i)
             best = BEST[i]
             if best >= 0:
@@ -252,7 +272,7 @@ class LAOStar:
         stack = [root]
         while stack:
             i = stack.pop()
-            if g.terminal[i]:
+            if g.solved[i]:
                 continue
             if g.transitions[i] is None:
                 return True

@@ -50,7 +50,7 @@ class Traps:
         seen = {root}
         while stack:
             i = stack.pop()
-            if g.terminal[i] or g.best[i] < 0:
+            if g.solved[i] or g.best[i] < 0:  # solved: settled, on no cycle
                 edges[i] = []
                 continue
             group = self.collapsed.get(i)
@@ -99,7 +99,8 @@ class Traps:
         for m in group:
             g.P[m] = best
             if best <= TIE:
-                g.P[m], g.C[m], g.best[m], g.terminal[m] = 0.0, 0.0, -1, True
+                g.P[m], g.C[m], g.best[m] = 0.0, 0.0, -1
+                g.terminal[m] = g.solved[m] = True
 
 
 def strongly_connected(edges: dict[int, list[int]], root: int) -> list[list[int]]:
