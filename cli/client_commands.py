@@ -18,16 +18,17 @@ import json
 import os
 import sys
 import time
-import urllib.error
-import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from cli.arguments import fraction, non_negative_int, positive_float
 from cli.exit_codes import EXIT_BAD_INPUT, EXIT_OF_STATUS, EXIT_OK, EXIT_UNAVAILABLE
 from cli.solve_command import ProgressLine, print_result
+
+if TYPE_CHECKING:
+    import urllib.error
 
 DEFAULT_SERVER = "http://127.0.0.1:8000"
 RECONNECTS = 20
@@ -52,6 +53,9 @@ class Client:
 
     def _request(self, method: str, path: str, body: Any = None,
                  headers: dict[str, str] | None = None, timeout: float | None = None):
+        import urllib.error  # here: every ``stamp`` process (workers too) imports this module
+        import urllib.request
+
         data = None if body is None else json.dumps(body).encode()
         request = urllib.request.Request(self.server + path, data=data, method=method)
         if data is not None:

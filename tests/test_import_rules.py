@@ -23,6 +23,8 @@ from __future__ import annotations
 import ast
 import functools
 import shutil
+import subprocess
+import sys
 import tomllib
 from collections import deque
 from collections.abc import Iterable, Iterator
@@ -275,6 +277,17 @@ def test_the_stamp_command_loads_no_web_stack_before_its_sub_command_runs():
     assert "cli.network_commands" in loaded and "cli.serve_command" in loaded
     assert not loaded & WEB, sorted(loaded & WEB)
     assert not {m for m in loaded if _banned(m, ("coordinator.api", "coordinator.service"))}
+
+
+def test_the_stamp_command_loads_no_http_client_before_its_sub_command_runs():
+    """Every worker process starts as ``cli.main``: the client commands' HTTP stack (urllib's
+    request module, http.client, ssl: about 40 ms of start-up) comes with the first request,
+    not with the module. Run in a fresh interpreter: the standard library's own imports count."""
+    probe = ("import sys, cli.main; print(' '.join(sorted(m for m in "
+             "('urllib.request', 'urllib.error', 'http.client', 'ssl') if m in sys.modules)))")
+    out = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True,
+                         text=True, timeout=60, check=True).stdout.split()
+    assert out == []
 
 
 def test_the_http_api_loads_no_simulator_and_no_worker_module():
