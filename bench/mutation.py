@@ -21,6 +21,7 @@ Usage: ``python bench/mutation.py [--modules coordinator/merge.py ...] [--sample
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import itertools
 import json
@@ -109,6 +110,8 @@ NAMED = [
     Named("LAO* never converges (every test must fail on its budget, none hang)",
           "coordinator/ssp/lao.py",
           "if tips == 0 and p_residual < EPSILON and not self._has_tips(root):", "if False:"),
+    Named("a node labelled solved before its greedy successors are", "coordinator/ssp/lao.py",
+          "if not SOLVED[child]:", "if False:"),
     Named("outcome cache keyed without the state", "common/grounding.py",
           "key = (action, state & mask)", "key = (action, 0)"),
     Named("collision margin 10 cm instead of 1 mm", "workers/collision.py",
@@ -146,10 +149,28 @@ def _make_copy(base: Path, index: int) -> Path:
     return copy
 
 
+def _kill_strays(folder: Path) -> None:
+    """SIGKILL every process whose working directory is ``folder`` or inside it (Linux)."""
+    inside = str(folder.resolve())
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            where = os.readlink(entry / "cwd")
+        except OSError:  # gone meanwhile, or not ours to see
+            continue
+        if where == inside or where.startswith(inside + os.sep):
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(int(entry.name), signal.SIGKILL)
+
+
 def _run_group(cmd: list[str], cwd: Path, env: dict, timeout: float
                ) -> subprocess.CompletedProcess:
     """Run ``cmd`` in its own process group, and kill the whole group when it ends or times
-    out: a mutant may leave a test's servers and workers running."""
+    out: a mutant may leave a test's servers and workers running. Servers a test starts in a
+    session of their own (``stamp serve``, as the service tests do) are not in the group, and a
+    test killed at the timeout never stops them: every process still working in ``cwd`` (the
+    copy) is killed too, or they would slow every later mutant down."""
     with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
         # Files, not pipes: a leftover process holding a pipe would keep it from ending.
         proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=out, stderr=err, text=True,
@@ -162,6 +183,7 @@ def _run_group(cmd: list[str], cwd: Path, env: dict, timeout: float
             except ProcessLookupError:
                 pass
             proc.wait()
+            _kill_strays(cwd)
         out.seek(0)
         err.seek(0)
         return subprocess.CompletedProcess(cmd, proc.returncode, out.read(), err.read())

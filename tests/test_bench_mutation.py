@@ -1,5 +1,6 @@
 """The mutation benchmark's operators (``bench/mutation_ops.py``) on a function whose mutants
-are listed by hand: what is mutated, what is left alone, and what each mutant reads."""
+are listed by hand: what is mutated, what is left alone, and what each mutant reads; and the
+harness's clean-up of what a mutant's tests leave running."""
 
 from __future__ import annotations
 
@@ -44,3 +45,28 @@ def test_each_mutant_reads_as_its_change():
     texts = [apply(SOURCE, m).splitlines()[-1].strip() for m in mutants("m.py", SOURCE)]
     assert texts == ["return None", "return x < 1 or not x", "return x <= 1 and (not x)",
                      "return x < 2 and (not x)", "return x < 1 and x"]
+
+
+def test_a_server_left_behind_in_its_own_session_is_killed_with_the_mutants_run(tmp_path):
+    """``stamp serve`` as a service test starts it (a session of its own, out of the test run's
+    process group) survives a test killed at its timeout; the harness kills it by its working
+    directory, and nothing working elsewhere."""
+    import subprocess
+    import time
+
+    import mutation
+
+    copy = tmp_path / "copy"
+    (copy / "tests").mkdir(parents=True)
+    inside = subprocess.Popen(["sleep", "60"], cwd=copy / "tests", start_new_session=True)
+    outside = subprocess.Popen(["sleep", "60"], cwd=tmp_path, start_new_session=True)
+    try:
+        done = mutation._run_group(["true"], copy, {}, timeout=30)
+        assert done.returncode == 0
+        assert inside.wait(timeout=10) == -9
+        time.sleep(0.2)
+        assert outside.poll() is None
+    finally:
+        for process in (inside, outside):
+            process.kill()
+            process.wait()
