@@ -191,7 +191,11 @@ def _run_group(cmd: list[str], cwd: Path, env: dict, timeout: float
 
 def _pytest(copy: Path, tests: list[str], timeout: float) -> tuple[str, float, str]:
     """Run ``tests`` in ``copy``: ``(outcome, seconds, last line)``."""
-    existing = [t for t in tests if (copy / t).exists()]
+    # Files and node ids (``file::test``, the covering tests) alike; never an empty list, on
+    # which pytest would run the whole suite.
+    existing = [t for t in tests if (copy / t.split("::", 1)[0]).exists()]
+    if not existing:
+        raise SystemExit(f"none of the tests {tests} exists in {copy}")
     cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
            "-o", "addopts=", "-o", f"timeout={TEST_TIMEOUT_S:g}", *existing]
     env = {**os.environ, "CI": "true", "PYTHONDONTWRITEBYTECODE": "1"}
@@ -392,7 +396,10 @@ def _run(args: argparse.Namespace, data: dict, copies: list[Path]) -> None:
                 base = data["baseline"][key] = round(seconds, 1)
                 _save(data)
                 print(f"{module}: clean tests {base:.0f} s", flush=True)
-            timeouts[module] = args.timeout or min(2 * base + 30, MAX_TIMEOUT_S)
+            # The clean time is measured alone; ``--jobs`` runs share the cores, and a mutant
+            # killed only by the last test of its list must still finish inside the limit.
+            load = max(1, min(args.jobs, os.cpu_count() or 1))
+            timeouts[module] = args.timeout or load * min(2 * base + 30, MAX_TIMEOUT_S)
         return timeouts[module]
 
     for named in NAMED:

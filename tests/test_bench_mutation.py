@@ -70,3 +70,17 @@ def test_a_server_left_behind_in_its_own_session_is_killed_with_the_mutants_run(
         for process in (inside, outside):
             process.kill()
             process.wait()
+
+
+def test_a_mutants_covering_tests_run_alone_by_node_id(tmp_path):
+    """The covering tests are node ids (``file::test``): they run as such, not the whole suite
+    (pytest with no path left runs every test it finds)."""
+    import mutation
+
+    (tmp_path / "tests").mkdir()
+    (tmp_path / "tests" / "test_two.py").write_text(
+        "def test_passes():\n    pass\n\n\ndef test_fails():\n    assert False\n")
+    outcome, _, last = mutation._pytest(tmp_path, ["tests/test_two.py::test_passes"], 60)
+    assert outcome == "survived", last
+    outcome, _, _ = mutation._pytest(tmp_path, ["tests/test_two.py"], 60)
+    assert outcome == "killed"
