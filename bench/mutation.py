@@ -128,6 +128,24 @@ budgets are 60 s: a mutant that makes a solver loop fails one test in about that
 EQUIVALENT: dict[str, str] = {
     "coordinator/worker_pool.py:86:14:const": "ROLL_CALL_S 5 -> 6 s: a period no test may pin "
                                               "down without timing the pool",
+    # Line numbers of the solver as of the solved labels (2026-12-22).
+    "coordinator/ssp/lao.py:129:55:compare0": "bc <= INFINITY in a backup's change: an infinite "
+                                              "cost is a change for one pass, then old and new "
+                                              "are both infinite; the same values",
+    "coordinator/ssp/lao.py:197:41:compare0": "qp > bp - TIE for >=: differs only when the two "
+                                              "floats are exactly TIE apart",
+    "coordinator/ssp/lao.py:235:20:continue": "break after a fresh tip turns terminal: the pass "
+                                              "ends early and the next one goes on; the same "
+                                              "values, more passes",
+    "coordinator/ssp/lao.py:283:8:return-none": "_has_tips returns None for False: only its "
+                                                "truth is read",
+    "coordinator/ssp/graph.py:72:26:const": "a fresh node's best -2, not -1: every reader "
+                                            "tests best < 0",
+    "coordinator/ssp/graph.py:98:31:const": "1 step, not 0, for a state the zero heuristic finds "
+                                            "open: steps only count against steps left, and a "
+                                            "node with none left is terminal before",
+    "coordinator/ssp/traps.py:131:55:const": "best -2, not -1, for a dead trap's members: every "
+                                             "reader tests best < 0",
 }
 """Mutant id -> why it changes no behaviour (filled in from the survivors of a full run)."""
 

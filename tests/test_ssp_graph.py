@@ -128,3 +128,43 @@ def test_horizon_shorter_than_the_corridor_gives_probability_zero(write_pddl, ho
     result = LAOStar(task, horizon=horizon).solve(task.init, max_time=BUDGET_S)
     assert result.goal_probability == (1.0 if horizon >= 7 else 0.0)
     assert result.expected_cost == (7.0 if horizon >= 7 else 0.0)
+
+
+COINS = """
+(define (domain chain)
+  (:requirements :typing :negative-preconditions :probabilistic-effects)
+  (:types coin)
+  (:predicates (flipped ?c - coin) (up ?c - coin) (next ?a - coin ?b - coin))
+  (:action flip :parameters (?a - coin ?b - coin)
+    :precondition (and (flipped ?a) (next ?a ?b) (not (flipped ?b)))
+    :effect (and (flipped ?b) (probabilistic 0.5 (up ?b)))))
+(define (problem chain-13) (:domain chain)
+  (:objects c0 c1 c2 c3 c4 c5 c6 c7 c8 c9 c10 c11 c12 c13 - coin)
+  (:init (flipped c0) (next c0 c1) (next c1 c2) (next c2 c3) (next c3 c4) (next c4 c5)
+         (next c5 c6) (next c6 c7) (next c7 c8) (next c8 c9) (next c9 c10) (next c10 c11)
+         (next c11 c12) (next c12 c13))
+  (:goal (flipped c13)))
+"""
+"""Thirteen coins flipped in order: one action per state, 2**k distinct states after k flips."""
+
+
+def test_a_pass_looks_at_the_clock_every_time_check_expansions(write_pddl):
+    """Under a horizon the first pass expands the whole tree (8,191 states), so a spent budget
+    is noticed inside it, at the first clock check: after exactly TIME_CHECK expansions."""
+    from coordinator.ssp.lao import TIME_CHECK, SolverTimeout
+
+    task = ground(load([write_pddl("coins.pddl", COINS)]))
+    solver = LAOStar(task, horizon=13)
+    with pytest.raises(SolverTimeout):
+        solver.solve(task.init, max_time=0.0)
+    assert solver.expanded == TIME_CHECK == 4096
+
+
+def test_a_reused_solver_reports_the_states_each_solve_expanded(write_pddl):
+    task = ground(load([write_pddl("coins.pddl", COINS)]))
+    solver = LAOStar(task)
+    first = solver.solve(task.init, max_time=BUDGET_S)
+    assert first.goal_probability == 1.0 and first.expected_cost == 13.0
+    assert first.states_expanded == solver.expanded == 2 ** 13 - 1
+    again = solver.solve(task.init, max_time=BUDGET_S)
+    assert again.states_expanded == 0 and again.expected_cost == 13.0

@@ -51,6 +51,62 @@ def test_solver_agrees_with_value_iteration_on_ippc_problems(folder, problem):
     probability, cost = reference_values(task)
     assert result.goal_probability == pytest.approx(probability, abs=1e-6)
     assert result.expected_cost == pytest.approx(cost, rel=1e-6, abs=1e-6)
+    assert policy_goal_probability(task, result.policy, task.init) == pytest.approx(
+        probability, abs=1e-6)
+
+
+def policy_goal_probability(task, policy, state) -> float:
+    """The probability that following ``policy`` (state -> action index) from ``state`` reaches
+    the goal: value iteration of that one policy over the states it reaches, from 0 upwards."""
+    reached, index = [state], 0
+    while index < len(reached):
+        here = reached[index]
+        index += 1
+        if not task.is_goal(here) and here in policy:
+            for _, after in task.transition(policy[here], here).successors:
+                if after not in reached:
+                    reached.append(after)
+    value = {s: 1.0 if task.is_goal(s) else 0.0 for s in reached}
+    moving = [s for s in reached if not task.is_goal(s) and s in policy]
+    for _ in range(100_000):
+        change = 0.0
+        for s in moving:
+            v = sum(p * value[after] for p, after in task.transition(policy[s], s).successors)
+            change, value[s] = max(change, v - value[s]), v
+        if change < 1e-13:
+            break
+    return value[state]
+
+
+SPIN = """
+(define (domain spin)
+  (:requirements :probabilistic-effects :action-costs :negative-preconditions)
+  (:predicates (ready) (done) (lost))
+  (:functions (total-cost) - number)
+  (:action go :parameters () :precondition (not (ready))
+    :effect (and (ready) (increase (total-cost) 1)))
+  (:action spin :parameters () :precondition (and (ready) (not (lost)))
+    :effect (increase (total-cost) 0))
+  (:action risk :parameters () :precondition (and (ready) (not (lost)))
+    :effect (and (increase (total-cost) 1) (probabilistic 0.5 (done) 0.5 (lost)))))
+(define (problem p) (:domain spin) (:init) (:goal (done)))
+"""
+
+
+def test_a_free_self_loop_is_a_trap_whose_policy_takes_the_exit(write_pddl):
+    """Once ready, spinning costs nothing and keeps the optimistic P, so (ready) is a trap whose
+    P collapses to the risky exit's 0.5; spinning and risking then tie on P and on cost (1
+    either way), and a policy that keeps spinning never reaches the goal. Costs do not grow in
+    this trap, so the solve must not stop before the start is backed up with the collapsed P.
+    Derived by hand: P 0.5, cost 1 + 1 = 2, policy go then risk."""
+    task = ground(load([write_pddl("spin.pddl", SPIN)]))
+    solver = LAOStar(task)
+    result = solver.solve(task.init, max_time=BUDGET_S)
+    assert (result.goal_probability, result.expected_cost) == (0.5, 2.0)
+    assert solver.traps.collapsed  # the case this is about
+    ready = task.state_from_atoms(["(ready)"])
+    assert [task.actions[result.policy[s]].name for s in (task.init, ready)] == ["(go)", "(risk)"]
+    assert policy_goal_probability(task, result.policy, task.init) == 0.5
 
 
 # Too many states for the reference here; values from exact value iteration over all 86,445
@@ -230,6 +286,7 @@ def test_values_beyond_a_collapsed_trap_keep_being_backed_up(write_pddl):
     assert (probability, cost) == (pytest.approx(0.7), pytest.approx(4.1))
     assert result.goal_probability == pytest.approx(probability, abs=1e-6)
     assert result.expected_cost == pytest.approx(cost, rel=1e-6)
+    assert policy_goal_probability(task, result.policy, task.init) == pytest.approx(0.7)
 
 
 UNREACHABLE = """

@@ -283,8 +283,12 @@ class LAOStar:
         return False
 
     def greedy_policy(self, root: Hashable) -> dict[Hashable, int]:
-        """The greedy solution graph from node ``root``: node -> action index."""
+        """The greedy solution graph from node ``root``: node -> action index. Members of a
+        collapsed set act by the set's leaving policy (``Traps.leaving_policy``), not by their
+        greedy actions, which may stay in the set forever."""
         g = self.graph
+        collapsed = self.traps.collapsed
+        leaving: dict[frozenset[int], dict[int, int]] = {}
         policy: dict[Hashable, int] = {}
         start = g.ids[root]
         stack = [start]
@@ -293,7 +297,13 @@ class LAOStar:
             i = stack.pop()
             if g.terminal[i] or g.best[i] < 0 or g.transitions[i] is None:
                 continue
-            _, succ, action = g.transitions[i][g.best[i]]
+            best = g.best[i]
+            group = collapsed.get(i)
+            if group is not None:
+                if group not in leaving:
+                    leaving[group] = self.traps.leaving_policy(group)
+                best = leaving[group].get(i, best)
+            _, succ, action = g.transitions[i][best]
             policy[g.keys[i]] = action
             for _, child in succ:
                 if child not in seen:

@@ -34,6 +34,35 @@ class Traps:
         set's value comes from that exit, so what lies beyond it must keep being backed up."""
         return [m for m in group if m != i] + self.best_exit_successors(group)
 
+    def leaving_policy(self, group: frozenset[int]) -> dict[int, int]:
+        """A transition index per member that leaves the set by its best exit with probability
+        1: the best exit's member takes it, and every other member an action whose outcomes all
+        stay in the set, one of them on a member already given one (a layer nearer the exit).
+        The greedy actions may not: a zero-cost self-loop ties with the exit on both P and C,
+        and a policy that spins there never reaches the goal. Empty without an exit."""
+        g = self.graph
+        exits = self.exits[group]
+        if not exits:
+            return {}
+
+        valued = [(g.q(g.transitions[m][k]), m, k) for m, k in exits]
+        top = max(q[0] for q, _, _ in valued)
+        # The best P (within TIE), then the lowest cost.
+        _, member, index = min((q[1], m, k) for q, m, k in valued if q[0] >= top - TIE)
+        policy = {member: index}
+        grown = True
+        while grown and len(policy) < len(group):
+            grown = False
+            for m in group:
+                if m in policy:
+                    continue
+                for k, (_, succ, _) in enumerate(g.transitions[m]):
+                    if all(c in group for _, c in succ) and any(c in policy for _, c in succ):
+                        policy[m] = k
+                        grown = True
+                        break
+        return policy
+
     def best_exit_successors(self, group: frozenset[int]) -> list[int]:
         exits = self.exits[group]
         if not exits:
