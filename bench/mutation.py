@@ -144,6 +144,9 @@ EQUIVALENT: dict[str, str] = {
     "coordinator/ssp/graph.py:98:31:const": "1 step, not 0, for a state the zero heuristic finds "
                                             "open: steps only count against steps left, and a "
                                             "node with none left is terminal before",
+    "coordinator/ssp/traps.py:54:24:compare0": "one more sweep of the leaving policy once "
+                                               "every member has an action: it finds none "
+                                               "to give",
     "coordinator/ssp/traps.py:131:55:const": "best -2, not -1, for a dead trap's members: every "
                                              "reader tests best < 0",
 }

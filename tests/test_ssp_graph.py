@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -160,11 +162,52 @@ def test_a_pass_looks_at_the_clock_every_time_check_expansions(write_pddl):
     assert solver.expanded == TIME_CHECK == 4096
 
 
-def test_a_reused_solver_reports_the_states_each_solve_expanded(write_pddl):
+def test_a_reused_solver_reports_the_states_and_time_of_each_solve(write_pddl):
     task = ground(load([write_pddl("coins.pddl", COINS)]))
     solver = LAOStar(task)
+    started = time.perf_counter()
     first = solver.solve(task.init, max_time=BUDGET_S)
+    assert 0.0 < first.time_s <= time.perf_counter() - started  # the solve's own clock
     assert first.goal_probability == 1.0 and first.expected_cost == 13.0
     assert first.states_expanded == solver.expanded == 2 ** 13 - 1
     again = solver.solve(task.init, max_time=BUDGET_S)
     assert again.states_expanded == 0 and again.expected_cost == 13.0
+
+
+RING = """
+(define (domain ring)
+  (:requirements :probabilistic-effects :action-costs :negative-preconditions)
+  (:predicates (at-a) (at-b) (at-c) (done) (lost))
+  (:functions (total-cost) - number)
+  (:action wait :parameters () :precondition (not (lost)) :effect (increase (total-cost) 0))
+  (:action hop-ab :parameters () :precondition (at-a)
+    :effect (and (not (at-a)) (at-b) (increase (total-cost) 0)))
+  (:action hop-bc :parameters () :precondition (at-b)
+    :effect (and (not (at-b)) (at-c) (increase (total-cost) 0)))
+  (:action hop-ca :parameters () :precondition (at-c)
+    :effect (and (not (at-c)) (at-a) (increase (total-cost) 0)))
+  (:action risk :parameters () :precondition (and (at-c) (not (lost)))
+    :effect (and (not (at-c)) (increase (total-cost) 1) (probabilistic 0.5 (done) 0.5 (lost)))))
+(define (problem ring) (:domain ring) (:init (at-a)) (:goal (done)))
+"""
+"""Three places on a free ring, a free wait everywhere, and the one way out at c."""
+
+
+def test_a_trap_of_three_states_is_left_by_walking_to_its_exit(write_pddl):
+    """Collapsed as one set, the ring is left by its only exit, the risk at c: c takes it, b
+    hops to c and a to b (waiting, free as it is, would stay). c is made first, so its id comes
+    first in the set: a policy built in one sweep from c would miss a."""
+    from coordinator.ssp.traps import Traps
+
+    task = ground(load([write_pddl("ring.pddl", RING)]))
+    graph = SearchGraph(task, None, "hmax")
+    places = {p: task.state_from_atoms([f"(at-{p})"]) for p in "abc"}
+    ids = {p: graph.node(places[p]) for p in "cab"}
+    for i in ids.values():
+        graph.expand(i)
+    traps = Traps(graph)
+    group = frozenset(ids.values())
+    traps._collapse(group)
+    policy = traps.leaving_policy(group)
+    names = {p: task.actions[graph.transitions[ids[p]][policy[ids[p]]][2]].name for p in "abc"}
+    assert names == {"a": "(hop-ab)", "b": "(hop-bc)", "c": "(risk)"}
