@@ -14,8 +14,9 @@ state, so the abstract solve is cheap and the work is refining and merging). Sec
 - **utilisation**: 50, 100 and 200 workers at ``--delay`` (default 0.1 s) per job: the share of
   worker time spent on jobs over the steady part, jobs x delay / (workers x window) (target: at
   least 90% at 100 workers), beside the coordinator's view, the median share of workers holding
-  a job in its snapshots (what is left between the two is time on the wire and in the
-  synthetic hosts);
+  a job in its snapshots, and the coordinator's turnaround (:class:`Turnaround`: from a
+  worker's answer reaching the pool to that worker's next job leaving it); what is left of a
+  worker's wait between two jobs is time on the wire and in the synthetic hosts;
 - **real**: refinement throughput with 1 and 2 real workers on this machine
   (``bench/solve.py --sections scaling``).
 
@@ -85,6 +86,55 @@ def _pin(cores: set[int]):
     return lambda: os.sched_setaffinity(0, cores)
 
 
+class Turnaround:
+    """The coordinator's share of a worker's wait between two jobs: from the moment zenoh hands
+    the pool a worker's answer (the subscriber's callback) to the moment the pool sends that
+    worker its next job, in seconds. Installed around one solve: the pool's inbox queue is
+    swapped for one that stamps each answer, and its ``_send`` for one that looks the stamp up."""
+
+    def __init__(self) -> None:
+        self.waits: list[float] = []
+        self._arrived: dict[str, float] = {}
+
+    def __enter__(self) -> Turnaround:
+        import queue
+        from types import SimpleNamespace
+
+        import coordinator.worker_pool as pool
+
+        arrived, waits = self._arrived, self.waits
+
+        class StampedQueue(queue.SimpleQueue):
+            def put(self, item, block=True, timeout=None):
+                if item[0] == "result":
+                    arrived[item[1].rsplit("/", 1)[-1]] = time.perf_counter()
+                super().put(item, block, timeout)
+
+        send = pool.WorkerPool._send
+
+        def stamped_send(pool_self, worker_id, job, *, scene=True):
+            send(pool_self, worker_id, job, scene=scene)
+            started = arrived.pop(worker_id, None)
+            if started is not None:
+                waits.append(time.perf_counter() - started)
+
+        self._restore = (pool.queue, send)
+        pool.queue = SimpleNamespace(SimpleQueue=StampedQueue, Empty=queue.Empty)
+        pool.WorkerPool._send = stamped_send
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        import coordinator.worker_pool as pool
+
+        pool.queue, pool.WorkerPool._send = self._restore
+
+    def quantile(self, q: float) -> float | None:
+        if not self.waits:
+            return None
+        ordered = sorted(self.waits)
+        return ordered[min(int(q * len(ordered)), len(ordered) - 1)]
+
+
 def run_once(workers: int, delay: float, n: int, hosts: int, time_limit: float) -> dict:
     """One solve of ``chain_instance(n)`` with ``workers`` synthetic workers; the figures of its
     steady part."""
@@ -107,8 +157,9 @@ def run_once(workers: int, delay: float, n: int, hosts: int, time_limit: float) 
                         snap.jobs_in_flight))
 
     try:
-        summary, _ = run_solve(chain_instance(n), SolveOptions(time_limit=time_limit),
-                               workers=0, listen=[endpoint], on_snapshot=record)
+        with Turnaround() as turnaround:
+            summary, _ = run_solve(chain_instance(n), SolveOptions(time_limit=time_limit),
+                                   workers=0, listen=[endpoint], on_snapshot=record)
     finally:
         for process in processes:
             process.terminate()
@@ -126,6 +177,9 @@ def run_once(workers: int, delay: float, n: int, hosts: int, time_limit: float) 
             "utilisation": merged * delay / (workers * window) if window > 0 else 0.0,
             "leased": statistics.median(s[4] / workers for s in samples
                                         if start[0] <= s[0] <= end[0]),
+            "turnarounds": len(turnaround.waits),
+            "turnaround_median_s": turnaround.quantile(0.5),
+            "turnaround_p90_s": turnaround.quantile(0.9),
             "time_s": summary["time_s"]}
 
 
@@ -150,16 +204,23 @@ def section_utilisation(args) -> tuple[list[dict], list[str]]:
     lines = [f"Synthetic workers at {args.delay * 1000:.0f} ms per job, chain of "
              f"{args.utilisation_n} flips, {args.runs} runs per row:", "",
              "| workers | utilisation (median) | jobs in flight / workers | merged answers/s "
-             "| coordinator CPU (cores) |", "|---:|---:|---:|---:|---:|"]
+             "| coordinator CPU (cores) | coordinator turnaround, median / p90 (ms) |",
+             "|---:|---:|---:|---:|---:|---:|"]
     for workers in sorted({r["workers"] for r in rows}):
         mine = [r for r in rows if r["workers"] == workers]
         lines.append(
             f"| {workers} | {statistics.median(r['utilisation'] for r in mine):.1%} "
             f"| {statistics.median(r['leased'] for r in mine):.1%} "
             f"| {statistics.median(r['merged_per_s'] for r in mine):,.0f} "
-            f"| {statistics.median(r['coordinator_cpu'] for r in mine):.2f} |")
+            f"| {statistics.median(r['coordinator_cpu'] for r in mine):.2f} "
+            f"| {_ms(mine, 'turnaround_median_s')} / {_ms(mine, 'turnaround_p90_s')} |")
     lines.append(f"\ntarget: at least {UTILISATION_TARGET:.0%} at 100 workers")
     return rows, lines
+
+
+def _ms(rows: list[dict], key: str) -> str:
+    values = [r[key] for r in rows if r.get(key) is not None]
+    return f"{1000 * statistics.median(values):.1f}" if values else "-"
 
 
 def section_real(args) -> tuple[list[dict], list[str]]:

@@ -49,3 +49,16 @@ def test_synthetic_answers_equal_the_toy_refiners():
             checked += 1
         state.step(events)
     assert checked >= 12 and max(len(j.steps) for j in jobs) >= 1
+
+
+def test_a_small_synthetic_run_measures_the_coordinators_turnaround():
+    """A real (small) run: 4 synthetic workers over zenoh, a chain of 6 flips (32 jobs). Every
+    job after a worker's first follows one of its answers, so the turnaround has one wait per
+    job but the first of each worker, each well under the job's own 20 ms delay plus slack."""
+    row = scale.run_once(workers=4, delay=0.02, n=6, hosts=1, time_limit=60.0)
+    assert row["status"] == "solved" and row["coverage"] == 1.0
+    assert row["jobs"] - 4 <= row["turnarounds"] <= row["jobs"]
+    assert 0.0 < row["turnaround_median_s"] <= row["turnaround_p90_s"] < 1.0
+    import coordinator.worker_pool as pool  # the run put the pool's own pieces back
+
+    assert pool.WorkerPool._send.__name__ == "_send" and pool.queue.__name__ == "queue"
