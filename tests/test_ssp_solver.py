@@ -109,6 +109,36 @@ def test_a_free_self_loop_is_a_trap_whose_policy_takes_the_exit(write_pddl):
     assert policy_goal_probability(task, result.policy, task.init) == 0.5
 
 
+TWO_DOORS = """
+(define (domain doors)
+  (:requirements :probabilistic-effects :action-costs :negative-preconditions)
+  (:predicates (at-a) (at-b) (done) (lost))
+  (:functions (total-cost) - number)
+  (:action walk-ab :parameters () :precondition (at-a)
+    :effect (and (not (at-a)) (at-b) (increase (total-cost) 5)))
+  (:action walk-ba :parameters () :precondition (at-b)
+    :effect (and (not (at-b)) (at-a) (increase (total-cost) 5)))
+  (:action door-a :parameters () :precondition (at-a)
+    :effect (and (not (at-a)) (increase (total-cost) 3) (probabilistic 0.5 (done) 0.5 (lost))))
+  (:action door-b :parameters () :precondition (at-b)
+    :effect (and (not (at-b)) (increase (total-cost) 1) (probabilistic 0.5 (done) 0.5 (lost)))))
+(define (problem doors) (:domain doors) (:init (at-a)) (:goal (done)))
+"""
+
+
+def test_a_trap_left_by_its_greedy_actions_keeps_them(write_pddl):
+    """Walking between a and b keeps the optimistic P, so {a, b} is a trap; both doors give
+    0.5. From a the cheaper way out is a's own door (3) rather than walking to b's cheaper
+    door (5 + 1): the cost backups choose it, and the policy must keep it. By hand: P 0.5,
+    cost 3, door-a."""
+    task = ground(load([write_pddl("doors.pddl", TWO_DOORS)]))
+    solver = LAOStar(task)
+    result = solver.solve(task.init, max_time=BUDGET_S)
+    assert solver.traps.collapsed
+    assert (result.goal_probability, result.expected_cost) == (0.5, 3.0)
+    assert task.actions[result.policy[task.init]].name == "(door-a)"
+
+
 # Too many states for the reference here; values from exact value iteration over all 86,445
 # reachable states of p02 (and p01) with another PPDDL front end, agreeing with scikit-decide's LRTDP.
 @pytest.mark.parametrize("problem, probability, cost", [("p01", 0.9, 9.2), ("p02", 0.36, 6.08)])

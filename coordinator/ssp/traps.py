@@ -35,21 +35,45 @@ class Traps:
         return [m for m in group if m != i] + self.best_exit_successors(group)
 
     def leaving_policy(self, group: frozenset[int]) -> dict[int, int]:
-        """A transition index per member that leaves the set by its best exit with probability
-        1: the best exit's member takes it, and every other member an action whose outcomes all
-        stay in the set, one of them on a member already given one (a layer nearer the exit).
-        The greedy actions may not: a zero-cost self-loop ties with the exit on both P and C,
-        and a policy that spins there never reaches the goal. Empty without an exit."""
+        """A transition index per member such that the set is left with probability 1. A member
+        from which the greedy actions leave the set surely keeps its greedy action (the cost
+        backups chose it: the cheapest way out). The others may loop: a zero-cost self-loop
+        ties with the exit on both P and C, and a policy that spins there never reaches the
+        goal. They walk to the best exit instead: its member takes it, and every other member
+        an action whose outcomes all stay in the set, one of them on a member already given
+        one (a layer nearer the exit). Empty without an exit."""
         g = self.graph
         exits = self.exits[group]
         if not exits:
             return {}
-
+        greedy = {m: [c for _, c in g.transitions[m][g.best[m]][1]] if g.best[m] >= 0 else []
+                  for m in group}
+        # Members whose greedy actions may leave (a successor outside, or on such a member)...
+        leaves = {m for m, succ in greedy.items() if any(c not in group for c in succ)}
+        grown = True
+        while grown:
+            grown = False
+            for m, succ in greedy.items():
+                if m not in leaves and any(c in leaves for c in succ):
+                    leaves.add(m)
+                    grown = True
+        # ...and, of them, those that never reach a member that may not: they leave surely.
+        surely = set(leaves)
+        shrunk = True
+        while shrunk:
+            shrunk = False
+            for m in list(surely):
+                if any(c in group and c not in surely for c in greedy[m]):
+                    surely.discard(m)
+                    shrunk = True
+        policy = {m: g.best[m] for m in surely}
+        if len(policy) == len(group):
+            return policy
         valued = [(g.q(g.transitions[m][k]), m, k) for m, k in exits]
         top = max(q[0] for q, _, _ in valued)
         # The best P (within TIE), then the lowest cost.
         _, member, index = min((q[1], m, k) for q, m, k in valued if q[0] >= top - TIE)
-        policy = {member: index}
+        policy.setdefault(member, index)
         grown = True
         while grown and len(policy) < len(group):
             grown = False
