@@ -120,3 +120,28 @@ def test_a_merge_passes_its_reach_on_to_the_subtree_below():
     assert dag.merges == 1
     assert dag.totals(open_value).coverage == 1.0
     assert dag.totals(open_value).refined_paths == 2
+
+
+def test_a_merge_above_a_diamond_passes_its_reach_down_both_sides_once():
+    """By hand: root -(1/2)-> a -> x, root -(1/2)-> b; x -(1/2)-> y1, -(1/2)-> y2; each y goes
+    on with 1/2 to the same goal z (a merge) and with 1/2 to a frontier of its own. z's reach
+    is 1/8 + 1/8. When b's outcome arrives at x's key, x gains 1/2 and z, reached from y1 and
+    from y2 in that one pass, gains 1/8 + 1/8 more: coverage 1/2, and the refined paths double
+    from 2 to 4."""
+    dag = PolicyDag(0, state_of([]), None, 0, "frontier", 0)
+    _refine(dag, dag.root, [1, 1], [1, 2, 0], [0, 0, 0], 0)
+    a, b = (child for _, child in dag.root.edge.children)
+    _refine(dag, a, [1], [3, 0, 0], [0, 0, 0], 1)
+    (_, x), = a.edge.children
+    _refine(dag, x, [1, 1], [5, 6, 0], [0, 0, 0], 2)
+    y1, y2 = (child for _, child in x.edge.children)
+    _refine(dag, y1, [1, 1], [7, 8, 0], [2, 0, 0], 3)
+    _refine(dag, y2, [1, 1], [7, 9, 0], [0, 0, 0], 4)
+    assert dag.merges == 1
+    assert dag.totals(open_value).coverage == 0.25
+    _refine(dag, b, [1], [3, 0, 0], [0, 0, 0], 5)
+    assert dag.merges == 2
+    totals = dag.totals(open_value)
+    assert totals.coverage == 0.5
+    assert totals.refined_paths == 4
+    assert list(totals.reach) == pytest.approx(reference_reach(dag), abs=1e-12)
