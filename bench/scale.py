@@ -41,6 +41,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench.stats import percentile  # noqa: E402
 from common.problem import Goal, ProblemInstance, problem_key  # noqa: E402
 from common.refinement import ActionRef, Effect, GroundOutcome  # noqa: E402
 from tests.coordinator.toy import SCENE, state_of  # noqa: E402
@@ -128,12 +129,6 @@ class Turnaround:
 
         pool.queue, pool.WorkerPool._send = self._restore
 
-    def quantile(self, q: float) -> float | None:
-        if not self.waits:
-            return None
-        ordered = sorted(self.waits)
-        return ordered[min(int(q * len(ordered)), len(ordered) - 1)]
-
 
 def run_once(workers: int, delay: float, n: int, hosts: int, time_limit: float) -> dict:
     """One solve of ``chain_instance(n)`` with ``workers`` synthetic workers; the figures of its
@@ -178,8 +173,8 @@ def run_once(workers: int, delay: float, n: int, hosts: int, time_limit: float) 
             "leased": statistics.median(s[4] / workers for s in samples
                                         if start[0] <= s[0] <= end[0]),
             "turnarounds": len(turnaround.waits),
-            "turnaround_median_s": turnaround.quantile(0.5),
-            "turnaround_p90_s": turnaround.quantile(0.9),
+            "turnaround_median_s": percentile(turnaround.waits, 0.5),
+            "turnaround_p90_s": percentile(turnaround.waits, 0.9),
             "time_s": summary["time_s"]}
 
 

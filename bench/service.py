@@ -41,6 +41,7 @@ import httpx
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench.stats import percentile  # noqa: E402
 from cli.client_commands import Client  # noqa: E402
 from tests.service.server import Server  # noqa: E402 - the tests' real-process harness
 
@@ -55,13 +56,6 @@ TARGETS = {"makespan_ratio": 0.6, "sse_median_ms": 20.0, "get_rps": 1000.0,
 def median(values):
     values = [v for v in values if v is not None]
     return statistics.median(values) if values else None
-
-
-def percentile(values, q):
-    values = sorted(values)
-    if not values:
-        return None
-    return values[min(len(values) - 1, int(round(q * (len(values) - 1))))]
 
 
 def sse(server: Server, problem_id: str, on_event) -> None:
