@@ -20,6 +20,7 @@ from tests.coordinator.trees import (
     best_ratio,
     goal_probability,
     paths,
+    policy_paths,
     tree_instance,
 )
 
@@ -52,6 +53,7 @@ def test_best_path_is_the_enumerated_best_ratio(tree, model):
     ev, m = evaluator(tree, model)
     root = ev.evaluate(m.init, None, 64)
     assert root.goal_probability == pytest.approx(goal_probability(tree))
+    assert root.paths == policy_paths(tree)
     expected = best_ratio(tree, model)
     assert root.best_ratio == pytest.approx(expected)
     path = ev.best_path(m.init, None, 64)
@@ -86,6 +88,22 @@ def test_sum_frontier_keeps_a_cheap_path_that_wins_after_an_expensive_action():
     frontier = prune([(40.0, 0.9, 0, 0), (1.0, 0.1, 1, 0), (50.0, 0.5, 0, 1)], SUM)
     assert [c[:2] for c in frontier] == [(1.0, 0.1), (40.0, 0.9)]
     assert prune([(40.0, 0.9, 0, 0), (1.0, 0.1, 1, 0)], PRODUCT) == ((1.0, 0.1, 1, 0),)
+
+
+def test_sum_frontier_keeps_only_the_likeliest_of_equal_costs():
+    # Three paths of cost 5, the likeliest (0.6) last in the input, the outcome indexes falling
+    # as the probability rises: neither the input order nor the index may decide.
+    frontier = prune([(5.0, 0.1, 2, 0), (5.0, 0.3, 1, 0), (5.0, 0.6, 0, 0), (9.0, 0.5, 0, 1)],
+                     SUM)
+    assert frontier == ((5.0, 0.6, 0, 0),)
+
+
+def test_sum_frontier_is_thinned_to_the_64_best_ratios():
+    # 100 undominated paths: cost k, probability k / (k + 1) / 2 for k = 1..100, so the ratio
+    # 1 / (2 (k + 1)) falls with k: the 64 best are the 64 cheapest, k = 1..64.
+    candidates = [(float(k), k / (k + 1) / 2, 0, k) for k in range(1, 101)]
+    frontier = prune(list(reversed(candidates)), SUM)
+    assert [c[3] for c in frontier] == list(range(1, 65))
 
 
 def test_unknown_cost_model_is_named():

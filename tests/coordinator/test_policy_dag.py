@@ -25,8 +25,11 @@ LEAF_CHOICES = ("frontier", "frontier", "goal", "dead_end", "cutoff")
 
 
 def open_value(node: DagNode) -> tuple[float, int]:
-    """A made-up but fixed value of the plan below an open node."""
-    return (node.id % 5) / 4, 1 + node.id % 3
+    """A made-up value of the plan below an open node, fixed for its kind but not across kinds
+    (frontier, replanning, failed: 8, 10, 6 letters), as a replan changes it: a value the DAG
+    keeps past a kind change shows up as a mismatch."""
+    key = node.id + len(node.kind)
+    return (key % 5) / 4, 1 + key % 3
 
 
 def reference(dag: PolicyDag) -> tuple[float, float, int, int]:

@@ -53,6 +53,14 @@ def goal_probability(tree: Tree) -> float:
     return math.fsum(p for p, _, leaf in paths(tree) if leaf == "goal")
 
 
+def policy_paths(tree: Tree | Leaf) -> int:
+    """The RTL paths of the policy that acts on ``tree``: a leaf is one, and so is a subtree
+    from which no goal is reachable (the solver's policy stops there: a dead end)."""
+    if not isinstance(tree, Tree) or goal_probability(tree) == 0.0:
+        return 1
+    return sum(policy_paths(sub) for _, sub in tree.branches)
+
+
 def tree_instance(tree: Tree, name: str = "tree") -> ProblemInstance:
     """The PPDDL problem whose only policy is ``tree`` (node ``n0`` at the root)."""
     counter = itertools.count()
