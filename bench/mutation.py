@@ -73,7 +73,7 @@ TESTS = {
 }
 """The modules mutated, each with the tests that run against its mutants."""
 NAMED_ONLY_TESTS = {
-    "common/grounding.py": GROUNDING,
+    "common/ground_task.py": GROUNDING,
     "workers/collision.py": ["tests/workers/test_collision.py"] + VALIDATE,
 }
 """Modules only the named bugs change."""
@@ -112,7 +112,7 @@ NAMED = [
           "if tips == 0 and p_residual < EPSILON and not self._has_tips(root):", "if False:"),
     Named("a node labelled solved before its greedy successors are", "coordinator/ssp/lao.py",
           "if not SOLVED[child]:", "if False:"),
-    Named("outcome cache keyed without the state", "common/grounding.py",
+    Named("outcome cache keyed without the state", "common/ground_task.py",
           "key = (action, state & mask)", "key = (action, 0)"),
     Named("collision margin 10 cm instead of 1 mm", "workers/collision.py",
           "PENETRATION_MARGIN = 1e-3", "PENETRATION_MARGIN = 0.1"),
