@@ -10,7 +10,9 @@ joins an existing zenoh network as well (a router that workers connect to).
 
 Exit codes (``cli.exit_codes``): 0 ``solved`` or ``partial`` (the target coverage was reached
 first); 1 ``infeasible``; 2 bad input (unknown domain, problem or parameter); 3 ``timeout``;
-4 ``failed`` (an error of the domain or the solver).
+4 ``failed`` (an error of the domain or the solver); 130 ``cancelled`` (Ctrl-C: the workers
+stop, the summary so far is printed and ``--out`` written). A Ctrl-C after the solve has ended
+keeps its result and status (:class:`KeptAfterTheEnd`).
 """
 
 from __future__ import annotations
@@ -19,7 +21,9 @@ import argparse
 import json
 import logging
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from cli.arguments import (
@@ -112,14 +116,21 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         listen = [free_tcp_endpoint()]
         print(f"no local workers (--workers 0): start workers with 'stamp worker --connect "
               f"{listen[0]}'", file=sys.stderr, flush=True)
-    try:
-        summary, solve = run_solve(instance, options, workers=args.workers,
-                                   connect=args.connect or (), listen=listen,
-                                   security=security_from(args),
-                                   progress=ProgressLine(quiet=args.quiet))
-    except (EndpointError, LinkSecurityError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    with KeptAfterTheEnd() as keep:
+        try:
+            summary, solve = run_solve(instance, options, workers=args.workers,
+                                       connect=args.connect or (), listen=listen,
+                                       security=security_from(args),
+                                       progress=ProgressLine(quiet=args.quiet),
+                                       on_snapshot=keep.watch)
+        except (EndpointError, LinkSecurityError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        return _report(args, summary, solve)
+
+
+def _report(args: argparse.Namespace, summary: dict, solve) -> int:
+    """Write ``--out`` and print the summary of an ended solve; the exit code."""
     if summary["error"]:
         print(f"error: {summary['error']}", file=sys.stderr)
     code = EXIT_OF_STATUS[summary["status"]]
@@ -136,6 +147,41 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     print_result(summary, args.json, ("status", "coverage", "goal_probability", "refined_paths",
                                       "total_paths", "prg_nodes", "refined_actions", "time_s"))
     return code
+
+
+class KeptAfterTheEnd:
+    """Ctrl-C once the solve has ended does not lose its result: the first one is noted and
+    ignored while the workers stop, ``--out`` is written and the summary printed (with the
+    solve's own status and exit code); a second one interrupts at once. Before the end, Ctrl-C
+    cancels the solve as usual (``coordinator.embedded.run_solve``). Active in the main thread
+    only, and not where SIGINT is ignored (a background job)."""
+
+    def __init__(self) -> None:
+        self.ended = False
+        self._previous: object = None
+
+    def watch(self, snap, _local=None) -> None:
+        """``run_solve``'s ``on_snapshot``: the solve has ended once a snapshot says so."""
+        from coordinator.solve_types import FINAL_STATUSES
+
+        self.ended = self.ended or snap.status in FINAL_STATUSES
+
+    def __enter__(self) -> KeptAfterTheEnd:
+        if (threading.current_thread() is threading.main_thread()
+                and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
+            self._previous = signal.signal(signal.SIGINT, self._on_interrupt)
+        return self
+
+    def _on_interrupt(self, signum, frame) -> None:
+        if not self.ended:
+            raise KeyboardInterrupt
+        signal.signal(signal.SIGINT, self._previous)  # the next one interrupts
+        print("interrupt: the solve has ended; finishing its output (Ctrl-C again to stop now)",
+              file=sys.stderr, flush=True)
+
+    def __exit__(self, *exc: object) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
 
 
 def print_result(result: dict, as_json: bool, keys: tuple[str, ...]) -> None:

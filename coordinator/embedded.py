@@ -80,10 +80,10 @@ def run_solve(instance: ProblemInstance, options: SolveOptions, *, workers: int,
         snap = None
         try:
             for snap in scheduler.follow(problem.id):
-                if progress is not None:
-                    progress.update(snap)
                 if on_snapshot is not None:
                     on_snapshot(snap, local)
+                if progress is not None:
+                    progress.update(snap)
         except KeyboardInterrupt:  # Ctrl-C: what was refined so far, status cancelled
             problem.state.cancel()
             snap = problem.state.snapshot(len(pool.workers()))

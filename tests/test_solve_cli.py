@@ -121,8 +121,10 @@ def test_ctrl_c_cancels_prints_the_summary_so_far_writes_the_policy_and_exits_13
     from common.policy_file import read_policy
 
     out = tmp_path / "p.json"
+    # aircraft-8: seconds of refinement, so a path is covered before the last one (on a fast
+    # machine clear-delicate-6 is covered whole within the progress line's second).
     solve = subprocess.Popen(
-        [*STAMP, "solve", "cluttered_table", "--problem", "clear-delicate-6", "--workers", "2",
+        [*STAMP, "solve", "aircraft_inspection", "--problem", "aircraft-8", "--workers", "2",
          "--time-limit", "120", "--json", "--out", str(out)], stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True, env=ENV,
         # Ctrl-C as a terminal gives it: a run started in the background of a script (CI's
@@ -151,6 +153,43 @@ def test_ctrl_c_cancels_prints_the_summary_so_far_writes_the_policy_and_exits_13
     policy = read_policy(out)
     assert dict(policy.stats)["status"] == "cancelled"
     assert dict(policy.stats)["coverage"] == summary["coverage"]
+
+
+def test_ctrl_c_once_the_solve_has_ended_keeps_its_result(tmp_path):
+    """SIGINT as soon as the progress shows full coverage (the solve has ended; its workers are
+    still stopping): the summary says solved, the policy is written, the exit code is 0, and a
+    note says the interrupt came after the end."""
+    import signal
+    import time
+
+    from common.policy_file import read_policy
+
+    out = tmp_path / "p.json"
+    solve = subprocess.Popen(
+        [*STAMP, "solve", "find_the_can", "--workers", "2", "--time-limit", "120", "--json",
+         "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        seen = []
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            line = solve.stderr.readline()
+            seen.append(line)
+            if not line or line.startswith("coverage 1.000 of 1.000"):
+                break
+        solve.send_signal(signal.SIGINT)
+        stdout, rest = solve.communicate(timeout=60)
+        stderr = "".join(seen) + rest
+    finally:
+        if solve.poll() is None:
+            solve.kill()
+            solve.communicate()
+    assert solve.returncode == 0, stderr
+    assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr
+    summary = last_json(stdout)
+    assert summary["status"] == "solved" and summary["coverage"] == 1.0
+    assert dict(read_policy(out).stats)["status"] == "solved"
+    assert "interrupt: the solve has ended; finishing its output" in stderr
 
 
 def _one_error_line(run: subprocess.CompletedProcess) -> str:

@@ -162,12 +162,15 @@ def test_the_command_line_clients_submit_watch_and_fetch(tmp_path):
         slow = _stamp("submit", "cluttered_table", "--problem", "clear-delicate-6",
                       "--time-limit", "0.5", server=server).stdout.strip()
         assert _stamp("watch", slow, "-q", server=server).returncode == 3
-        doomed = server.submit(domain="cluttered_table", problem="clear-delicate-6", seed=3,
+        # aircraft-8: several seconds of solving, so the cancel comes while it runs (a
+        # clear-delicate-6 can be solved within the second the watcher is given to attach).
+        doomed = server.submit(domain="aircraft_inspection", problem="aircraft-8", seed=3,
                                time_limit=120)
         watcher = subprocess.Popen([sys.executable, "-m", "cli", "watch", doomed, "-q"],
                                    cwd=ROOT, env=dict(os.environ, STAMP_SERVER=server.url),
                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(1.0)
+        time.sleep(0.5)
+        assert server.get(f"/v1/problems/{doomed}").json()["status"] in ("queued", "running")
         server.delete(f"/v1/problems/{doomed}")
         assert watcher.wait(60) == 130
         refused = _stamp("submit", "cluttered_table", "--set", "n_cans=99", server=server)
