@@ -187,23 +187,21 @@ class SolveState:
         if self.dag is None:
             return
         t = self.totals()
-        target = min(self.options.target_coverage, t.goal_probability)
-        open_work = bool(self.leases) or self.planner.pending > 0 or bool(self._deferred)
-        # The whole policy counts: a focus holds other branches back, it does not drop them.
-        schedulable = any(True for _ in self._candidates(focused=False))
-        if self._coverage >= t.goal_probability - COVERAGE_TOL and not open_work and (
-            not schedulable
-        ):
-            self._finish("solved" if t.goal_probability > 0.0 else "infeasible")
-        elif self._coverage >= self.options.target_coverage - COVERAGE_TOL:
+        if self._coverage >= self.options.target_coverage - COVERAGE_TOL:
             solved = self._coverage >= t.goal_probability - COVERAGE_TOL
             self._finish("solved" if solved else "partial")
-        elif not open_work and not schedulable:
-            # Nothing can be refined any more: what is covered is what this solve can give.
-            if t.goal_probability <= 0.0 and self._coverage <= 0.0:
-                self._finish("infeasible")
-            else:
-                self._finish("solved" if self._coverage >= target - COVERAGE_TOL else "partial")
+            return
+        if self.leases or self.planner.pending > 0 or self._deferred:
+            return
+        # The whole policy counts: a focus holds other branches back, it does not drop them.
+        if any(True for _ in self._candidates(focused=False)):
+            return
+        # Nothing can be refined any more: what is covered is what this solve can give.
+        if t.goal_probability <= 0.0 and self._coverage <= 0.0:
+            self._finish("infeasible")
+        else:
+            target = min(self.options.target_coverage, t.goal_probability)
+            self._finish("solved" if self._coverage >= target - COVERAGE_TOL else "partial")
 
     # -- evaluation -----------------------------------------------------------------------------
 
