@@ -343,3 +343,51 @@ def test_a_goal_out_of_reach_even_relaxed_has_infinite_h_max_and_probability_zer
     plugged = ground(load([write_pddl("on.pddl", UNREACHABLE.replace("(:goal (lit))",
                                                                        "(:goal (on))"))]))
     assert HMax(plugged).steps(plugged.init) == 1.0 == HMax(plugged)(plugged.init)
+
+
+COSTED = """
+(define (domain costed)
+  (:requirements :strips :action-costs)
+  (:predicates (p0) (p1) (g) (q))
+  (:functions (total-cost))
+  (:action a :parameters () :precondition (p0) :effect (and (p1) (increase (total-cost) 2)))
+  (:action b :parameters () :precondition (p1) :effect (and (g) (increase (total-cost) 3)))
+  (:action c :parameters () :effect (and (q) (increase (total-cost) 1))))
+(define (problem two-goals) (:domain costed) (:init (p0)) (:goal (and (g) (q))))
+"""
+"""Unequal costs (so h-max runs its Dijkstra): ``g`` costs 2 + 3 by ``a`` then ``b``, ``q``
+costs 1 by ``c``; h-max is the larger, 5, in 2 steps; the optimal plan pays all three, 6."""
+
+
+def test_h_max_with_unequal_costs_is_the_dearest_goal_atom(write_pddl):
+    from coordinator.ssp.heuristics import HMax
+
+    task = ground(load([write_pddl("costed.pddl", COSTED)]))
+    h = HMax(task)
+    assert h(task.init) == 5.0 and h.steps(task.init) == 2.0
+    assert h(task.state_from_atoms(["(p1)"])) == 3.0  # g by b alone; q is cheaper
+    result = solve(task, max_time=BUDGET_S)
+    assert result.goal_probability == 1.0 and result.expected_cost == pytest.approx(6.0)
+
+
+EITHER = """
+(define (domain either)
+  (:requirements :strips :action-costs :disjunctive-preconditions)
+  (:predicates (aa) (p) (q))
+  (:functions (total-cost))
+  (:action far :parameters () :effect (and (aa) (increase (total-cost) 10)))
+  (:action near :parameters () :effect (and (p) (increase (total-cost) 1)))
+  (:action other :parameters () :effect (and (q) (increase (total-cost) 2))))
+(define (problem either-one) (:domain either) (:init) (:goal (or (p) (q))))
+"""
+"""A disjunctive goal, met for 1 by ``near``; ``(aa)``, the first atom, costs 10 and is no
+part of the goal."""
+
+
+def test_h_max_of_a_disjunctive_goal_stays_below_its_cost(write_pddl):
+    from coordinator.ssp.heuristics import HMax
+
+    task = ground(load([write_pddl("either.pddl", EITHER)]))
+    assert 0.0 <= HMax(task)(task.init) <= 1.0  # admissible: at most the optimal cost
+    result = solve(task, max_time=BUDGET_S)
+    assert result.goal_probability == 1.0 and result.expected_cost == pytest.approx(1.0)

@@ -16,6 +16,7 @@ from common.policy_file import policy_from_plain, policy_to_plain
 from common.refinement import RefinementFailure
 from coordinator.policy_export import policy_file
 from tests.coordinator.toy import FakeDispatcher, instance, run, submit
+from tests.coordinator.trees import SPLIT, tree_instance
 
 ROUTES = instance(
     "routes", "g m - loc r1 r2 r3 - traj",
@@ -287,3 +288,25 @@ def test_an_unusable_worker_answer_costs_one_try_not_the_solve(corrupt, request,
         assert solve.stats.jobs_failed == 1
     # toss, then crawl from h and move from t: each refined once, by answers that were usable.
     assert solve.stats.refined_actions == solve.dag.refined_edges() == 3
+
+
+@pytest.mark.parametrize("refined", [0, 1])
+def test_an_answer_that_ran_out_of_time_blames_its_start_node_unless_it_made_progress(refined):
+    """The first job (SPLIT's likely branch, five steps) comes back ``timeout`` with no failure
+    depth and ``refined`` steps done: with none, the node it started from (the root) counts a
+    failed try; with one, that step is merged and no node's count rises (the next job goes on
+    from where it stopped)."""
+    def ran_out(result):
+        if len(result.concretizations) < 5:
+            return None
+        return _replace(result, status="timeout",
+                        concretizations=result.concretizations[:refined],
+                        failure=RefinementFailure(None, (), "the time ran out"))
+
+    dispatcher = FakeDispatcher(corrupt=ran_out)
+    solve, snaps = run(tree_instance(SPLIT), dispatcher)
+    assert dispatcher.corrupt is None  # the timeout was sent
+    assert solve.status == "solved" and snaps[-1].coverage == pytest.approx(1.0)
+    assert solve.stats.jobs_failed == 1
+    blamed = [n.id for n in solve.dag.nodes if n.failures]
+    assert blamed == ([solve.dag.root.id] if refined == 0 else [])

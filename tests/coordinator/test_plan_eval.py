@@ -5,6 +5,8 @@ each model ranks first."""
 from __future__ import annotations
 
 import math
+import random
+from dataclasses import replace
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -16,6 +18,7 @@ from coordinator.plan_eval import MAX_FRONTIER, PlanEvaluator, prune
 from coordinator.solve_types import SolveOptions
 from tests.coordinator.toy import FakeDispatcher, run
 from tests.coordinator.trees import (
+    SPLIT,
     Tree,
     best_ratio,
     goal_probability,
@@ -65,10 +68,8 @@ def test_best_path_is_the_enumerated_best_ratio(tree, model):
         assert ev.largest_frontier() <= MAX_FRONTIER
 
 
-# root (size 1): A 0.9 -> four actions of size 10 -> goal; B 0.1 -> one action of size 10 -> goal.
+# SPLIT (tests.coordinator.trees): A 0.9 then four actions of size 10; B 0.1 then one.
 # sum: A 0.9 / 41 = 0.022 > B 0.1 / 11 = 0.009; product: A 0.9 / 10^4 < B 0.1 / 10.
-CHAIN = Tree(10, ((1, Tree(10, ((1, Tree(10, ((1, Tree(10, ((1, "goal"),))),))),))),))
-SPLIT = Tree(1, ((9, CHAIN), (1, Tree(10, ((1, "goal"),)))))
 
 
 @pytest.mark.parametrize("cost, first", [("sum", "o0"), ("product", "o1")])
@@ -124,3 +125,56 @@ def test_a_node_out_of_steps_or_depth_is_a_cutoff_leaf_not_a_frontier():
     assert ev.leaf_kind(m.init, 0, 5) == "cutoff"  # no steps left
     assert ev.leaf_kind(m.init, None, 0) == "cutoff"  # the depth limit
     assert ev.evaluate(m.init, 0, 5).goal_probability == 0.0
+    # Two levels deep: the likely branch (0.9, five actions) is cut off, the unlikely one (0.1,
+    # two) reaches the goal: one cut-off leaf and one goal leaf.
+    two = ev.evaluate(m.init, None, 2)
+    assert (two.paths, two.goal_probability) == (2, pytest.approx(0.1))
+    # Five levels hold the likely branch whole: its path is the best under the sum (module
+    # docstring's numbers), and following it takes each level's own evaluation.
+    assert [s.outcome for s in ev.best_path(m.init, None, 5)] == ["o0"] * 5
+    assert [s.outcome for s in ev.best_path(m.init, None, 4)] == ["o1", "o0"]
+
+
+@pytest.mark.parametrize("tree, target, status, coverage", [
+    (Tree(1, ((1, Tree(2, ((1, "goal"),))), (1, "dead"))), 1.0, "solved", 0.5),
+    (Tree(1, ((1, "dead"),)), 1.0, "infeasible", 0.0),
+    (Tree(1, ((1, "dead"),)), 0.0, "infeasible", 0.0),  # a target of 0 is met, yet nothing is
+], ids=["half", "none", "none-target-0"])
+def test_a_policy_that_cannot_reach_the_goal_surely_ends_at_its_own_probability(
+        tree, target, status, coverage):
+    solve, snaps = run(tree_instance(tree), FakeDispatcher(), time_limit=20.0,
+                       target_coverage=target)
+    assert solve.status == status
+    assert snaps[-1].coverage == pytest.approx(coverage)
+
+
+@pytest.mark.parametrize("horizon, max_depth, coverage", [
+    (None, 3, 0.1), (None, 5, 1.0), (4, 64, 0.1), (5, 64, 1.0),
+], ids=["depth-3", "depth-5", "horizon-4", "horizon-5"])
+def test_the_depth_bound_and_the_horizon_cut_the_policy_where_they_say(horizon, max_depth,
+                                                                         coverage):
+    """SPLIT reaches the goal after 5 actions on its likely branch (0.9) and after 2 on the
+    other (0.1): a depth bound or a horizon of 5 keeps both, one of 3 or 4 the short one only."""
+    instance = replace(tree_instance(SPLIT), horizon=horizon)
+    solve, snaps = run(instance, FakeDispatcher(), time_limit=20.0, max_depth=max_depth)
+    assert solve.status == "solved"
+    assert snaps[-1].coverage == pytest.approx(coverage)
+
+
+def test_a_solve_that_met_its_target_hands_out_no_more_jobs():
+    """A target of 0.5 is met by SPLIT's first path (0.9): the solve ends with the other branch
+    still a frontier node, and asking it for jobs gives none."""
+    solve, snaps = run(tree_instance(SPLIT), FakeDispatcher(), time_limit=20.0,
+                       target_coverage=0.5)
+    assert solve.status == "partial" and snaps[-1].coverage == pytest.approx(0.9)
+    assert any(True for _ in solve.dag.frontier())
+    assert solve.jobs(4) == [] and solve.demand(4) == 0
+
+
+def test_a_random_path_never_follows_an_outcome_that_cannot_reach_the_goal():
+    """Half of the root's outcomes are dead ends: every path drawn takes the other half."""
+    tree = Tree(1, ((1, "dead"), (1, Tree(2, ((1, "goal"),))), (1, "dead")))
+    ev, m = evaluator(tree, SUM)
+    drawn = [[s.outcome for s in ev.random_path(m.init, None, 64, random.Random(seed))]
+             for seed in range(20)]
+    assert drawn == [["o1", "o0"]] * 20

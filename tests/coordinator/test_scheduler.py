@@ -165,6 +165,26 @@ def test_a_slow_root_solve_holds_up_no_other_problem():
     assert slow.state.status == "solved"
 
 
+def test_while_the_root_solve_runs_each_idle_worker_builds_the_problems_world_once():
+    """A job of no steps per worker, naming the problem's scene, sent before any refinement job
+    (the worlds build meanwhile), and never twice to one worker; its answer is dropped."""
+    class SlowRoot(AbstractModel):
+        def solve(self, state, steps_left, max_time=math.inf):
+            time.sleep(0.3)
+            return super().solve(state, steps_left, max_time)
+
+    sent = []
+    scheduler = Scheduler(FakeDispatcher(workers_count=2, on_submit=sent.append))
+    coins = scheduler.submit(COINS, SolveOptions(time_limit=20.0), model=SlowRoot(COINS))
+    run_all(scheduler)
+    assert coins.state.status == "solved"
+    warm_ups = [j for j in sent if not j.steps]
+    assert sorted(j.job_id.rsplit("/", 1)[-1] for j in warm_ups) == ["w0", "w1"]
+    assert all(j.scene_digest == COINS.scene.digest() for j in warm_ups)
+    assert [bool(j.steps) for j in sent[:2]] == [False, False]  # both before any refinement
+    assert scheduler.dropped == 2
+
+
 def test_max_active_queues_the_others_highest_priority_first():
     scheduler = Scheduler(FakeDispatcher(workers_count=2), max_active=1)
     first = scheduler.submit(TOSS, SolveOptions(time_limit=20.0))
@@ -254,3 +274,22 @@ def test_a_cancelled_command_does_not_hold_up_the_ones_behind_it():
     scheduler.advance()  # one turn runs every command queued before it
     assert kept.done() and kept.result() == "ran"
     assert dropped.cancelled()
+
+
+def test_forgetting_an_ended_problem_keeps_the_answers_of_the_others():
+    dispatcher = FakeDispatcher(workers_count=2, seed=3, hold=lambda job: bool(job.steps))
+    scheduler = Scheduler(dispatcher)
+    coins = scheduler.submit(COINS, SolveOptions(time_limit=20.0))
+    toss = scheduler.submit(TOSS, SolveOptions(time_limit=5.0))
+    for _ in range(2000):  # until both have a job out (held)
+        scheduler.advance()
+        if coins.state.leases and toss.state.leases:
+            break
+        scheduler.wait(0.005)
+    assert coins.state.leases and toss.state.leases
+    assert scheduler.cancel(coins.id)
+    scheduler.forget(coins.id)
+    dispatcher.hold = False  # coins' late answer reaches nobody; toss's must still reach toss
+    run_all(scheduler)
+    assert toss.state.status == "solved" and toss.last.coverage == pytest.approx(1.0)
+    assert scheduler.problems() == [toss]

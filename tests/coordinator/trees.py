@@ -32,6 +32,13 @@ class Tree:
     branches: tuple[tuple[int, Tree | Leaf], ...]
 
 
+CHAIN = Tree(10, ((1, Tree(10, ((1, Tree(10, ((1, Tree(10, ((1, "goal"),))),))),))),))
+"""Four actions of size 10 in a row, then the goal."""
+SPLIT = Tree(1, ((9, CHAIN), (1, Tree(10, ((1, "goal"),)))))
+"""An action of size 1: with 0.9 :data:`CHAIN` (5 actions to the goal in all), with 0.1 one
+action of size 10 (2 in all)."""
+
+
 def paths(tree: Tree | Leaf) -> Iterator[tuple[float, list[int], Leaf]]:
     """Every root-to-leaf path: (probability, domain sizes of its actions, leaf)."""
     if not isinstance(tree, Tree):

@@ -36,6 +36,10 @@ def _until_hellos(cluster, count: int, timeout: float = 10.0) -> list:
     pytest.fail(f"no hello from {count} workers within {timeout} s: {cluster.pool.workers()}")
 
 
+def _info(cluster, worker_id: str):
+    return next(i for i in cluster.pool.workers() if i.worker_id == worker_id)
+
+
 def test_both_workers_join_and_say_who_they_are(cluster):
     assert cluster.join_s < 10.0
     infos = _until_hellos(cluster, 2)
@@ -43,12 +47,16 @@ def test_both_workers_join_and_say_who_they_are(cluster):
     for info in infos:
         assert info.state == "idle" and info.protocol == PROTOCOL_VERSION
         assert "pick_place" in info.refiners
-        json.dumps(info.to_plain())  # what GET /v1/workers will serve
+        plain = info.to_plain()  # what GET /v1/workers will serve
+        assert (plain["worker_id"], plain["pid"], plain["state"], plain["refiners"]) == (
+            info.worker_id, info.pid, "idle", list(info.refiners))
+        json.dumps(plain)
     assert sorted(cluster.pool.idle_workers()) == sorted(cluster.worker_ids)
 
 
 def test_example_job_is_refined_by_a_worker(cluster):
     job = example_job("refine-me", attempt=3)
+    sent = time.monotonic()
     worker_id = cluster.pool.submit(job)
     assert worker_id in cluster.worker_ids
     busy = next(i for i in cluster.pool.workers() if i.worker_id == worker_id)
@@ -58,6 +66,8 @@ def test_example_job_is_refined_by_a_worker(cluster):
     assert done.result.status == "refined" and done.result.attempt == 3
     assert len(done.result.concretizations) == len(job.steps)
     assert worker_id in cluster.pool.idle_workers()
+    # The worker's busy time is the job's time with it: more than nothing, less than since sent.
+    assert 0.0 < _info(cluster, worker_id).busy_s <= time.monotonic() - sent
 
 
 def test_a_job_for_an_unknown_domain_gets_a_worker_error_and_the_worker_serves_on(cluster):
@@ -352,6 +362,8 @@ def test_an_answer_over_the_size_limit_is_not_read_and_its_job_is_lost(cluster, 
     lost = cluster.events.wait_for(lambda e: isinstance(e, JobLost) and e.job == job)
     assert lost.reason.startswith("its answer was ") and "over the limit of 1000" in lost.reason
     assert worker_id in cluster.pool.idle_workers()
+    info = _info(cluster, worker_id)  # what GET /v1/workers shows of it: idle, no job
+    assert (info.state, info.job_id, info.job_attempt) == ("idle", None, None)
 
 
 def test_a_worker_whose_coordinator_goes_away_joins_the_next_one_with_a_new_session(tmp_path):

@@ -157,6 +157,59 @@ def test_a_job_goes_to_the_idle_worker_that_last_ran_its_problem(cluster):
         assert (done.worker_id, done.stale) == (warm, False)
 
 
+def test_with_no_other_preference_the_job_goes_to_the_worker_idle_the_longest(cluster):
+    """Both workers hold the scene and last ran the same problem: the one whose answer came
+    first has been idle longer and gets the next job; run in the other order, the other does.
+    (Each answer restarts its worker's idle time, so the order the workers joined in does not
+    decide.)"""
+    pool, events = cluster.pool, cluster.events
+    scene = replace(example_job("x").scene, metadata=(("name", "idle-longest"),))
+
+    def job(job_id: str):
+        return example_job(job_id, scene=scene, problem_key="problem-I")
+
+    for round_, order in enumerate((cluster.worker_ids, cluster.worker_ids[::-1])):
+        for worker_id in order:
+            name = f"idle-{round_}-{worker_id}"
+            assert pool.submit(job(name), worker_id=worker_id) == worker_id
+            assert not events.done(name)[name].stale
+        assert sorted(pool.idle_workers()) == sorted(order)
+        assert pool.submit(job(f"idle-{round_}")) == order[0]
+        assert events.done(f"idle-{round_}")[f"idle-{round_}"].worker_id == order[0]
+
+
+def test_holding_the_scene_counts_before_having_run_the_problem(cluster):
+    """One worker holds the job's scene but last ran another problem; the other last ran
+    another problem on another scene. The scene decides: building a world costs more than a
+    problem's warm caches save. (Both idle, the scene holder idle the shorter time.)"""
+    pool, events = cluster.pool, cluster.events
+    holder, other = cluster.worker_ids
+    ours = replace(example_job("x").scene, metadata=(("name", "ours"),))
+    theirs = replace(example_job("x").scene, metadata=(("name", "theirs"),))
+    assert pool.submit(example_job("scene-theirs", scene=theirs, problem_key="problem-R"),
+                       worker_id=other) == other
+    assert not events.done("scene-theirs")["scene-theirs"].stale
+    assert pool.submit(example_job("scene-ours", scene=ours, problem_key="problem-Q"),
+                       worker_id=holder) == holder
+    assert not events.done("scene-ours")["scene-ours"].stale
+    assert sorted(pool.idle_workers()) == sorted([holder, other])
+    assert pool.submit(example_job("scene-next", scene=ours, problem_key="problem-P")) == holder
+    assert events.done("scene-next")["scene-next"].worker_id == holder
+
+
+def test_events_waits_its_timeout_out_when_nothing_happens(cluster):
+    """``events(timeout)`` returns nothing only after ``timeout`` seconds (a loop around it
+    sleeps there rather than spinning). A lower bound: a loaded machine only makes it longer."""
+    pool, events = cluster.pool, cluster.events
+    events.pump(0.2)  # the joins and hellos
+    for _ in range(5):
+        started = time.monotonic()
+        if pool.events(0.3) == []:
+            assert time.monotonic() - started >= 0.3
+            return
+    pytest.fail("events kept coming with no job out")
+
+
 def test_a_worker_speaking_another_protocol_is_never_given_a_job(cluster, impostor, caplog):
     """A worker whose hello says job protocol ``PROTOCOL_VERSION + 1`` cannot read our jobs:
     the pool says so when the hello comes, never sends it a job, even asked for it by id, and

@@ -4,7 +4,9 @@
 from __future__ import annotations
 
 import random
+from dataclasses import replace
 
+import pybullet as p
 import pytest
 
 from common.concrete_state import HeldObject, Pose
@@ -52,3 +54,86 @@ def test_the_box_filter_finds_every_penetration(make, held_name, monkeypatch):
     assert filtered == everything
     colliding = sum(1 for hits in everything if hits)
     assert 10 <= colliding <= 140, colliding  # both kinds of state were tried
+
+
+def test_a_bolted_arm_base_may_rest_in_its_mount_but_no_other_link_may():
+    """The pick-and-place pedestal sits 6 mm under the Panda's base link, whose hull dips 4 mm
+    below its frame. Raised by 10 mm it holds the base link 4 mm deep (past the 1 mm margin):
+    the bolted root link resting in a fixed body is no collision. Every other link still is: at
+    random configurations some link reaches into the pedestal or the table, and none of those
+    hits is the root link."""
+    scene = pick_place_scene().scene
+    bodies = tuple(replace(b, pose=Pose((b.pose.position[0], b.pose.position[1],
+                                         b.pose.position[2] + 0.010)))
+                   if b.name == "pedestal" else b for b in scene.bodies)
+    world = load_replay_world(replace(scene, bodies=bodies))
+    rng = random.Random(3)
+    try:
+        world.set_config(scene.robot.vector_from_config(scene.robot.home_config()))
+        assert world.penetrations(None) == []
+        hits = []
+        for _ in range(300):
+            world.set_config([rng.uniform(lo, hi) for lo, hi in world.joint_limits])
+            hits += [h for h in world.penetrations(None) if {h.a, h.b} & {"pedestal", "table"}]
+    finally:
+        world.close()
+    assert hits, "no random configuration reached a fixed body"
+    assert not [h for h in hits if "robot/panda_link0" in (h.a, h.b)], hits
+
+
+@pytest.mark.parametrize("make, held_name", [
+    (lambda: pick_place_scene().scene, "can1"),
+    (lambda: mobile_table(0), None),
+], ids=["fixed-arm", "mobile-base"])
+def test_each_penetration_names_the_parts_that_meet_and_how_deep(make, held_name):
+    """Every penetration reported at random configurations (holding an object at every other
+    one, where the scene has one), asked of PyBullet again for just the two parts it names:
+    their deepest point is as deep as reported. A hit that named the wrong link, or took its
+    depth from another field of the contact, would not match."""
+    scene = make()
+    world = load_replay_world(scene)
+    rng = random.Random(11)
+    held = None if held_name is None else HeldObject(held_name, Pose((0.0, 0.0, 0.1)))
+
+    def part(label: str) -> tuple[int, int]:
+        """(body id, link index) of a label: ``robot/<link>``, ``robot/platform``, a body."""
+        if label == "robot/platform":
+            return world.platform, -1
+        if label.startswith("robot/"):
+            return world.robot, link_of[label]
+        return world.bodies[label], -1
+
+    def kind(label: str) -> str:
+        if label == held_name:
+            return "held"
+        if label == "robot/platform":
+            return "platform"
+        return "robot" if label.startswith("robot/") else "body"
+
+    link_of = {f"robot/{name}": index for index, name in world.link_names.items()}
+    kinds = set()
+    try:
+        for k in range(300):
+            world.set_config([rng.uniform(lo, hi) for lo, hi in world.joint_limits])
+            carried = held if k % 2 else None
+            if carried is not None:
+                world.carry(carried)
+            elif held is not None:
+                world.place(held.name, scene.body(held.name).pose)
+            for hit in world.penetrations(carried):
+                (a, la), (b, lb) = part(hit.a), part(hit.b)
+                kinds.add((kind(hit.a), kind(hit.b)))
+                pair = dict(bodyA=a, bodyB=b)
+                if a == world.robot or a == b:
+                    pair["linkIndexA"] = la
+                if b == world.robot:
+                    pair["linkIndexB"] = lb
+                points = p.getClosestPoints(distance=0.0, physicsClientId=world.client, **pair)
+                assert -min(c[8] for c in points) == pytest.approx(hit.depth, abs=1e-9), hit
+                assert hit.depth > world.margin
+    finally:
+        world.close()
+    expected = {("robot", "body"), ("robot", "robot")}
+    expected |= {("held", "robot")} if held is not None else set()
+    expected |= {("platform", "robot")} if world.platform is not None else set()
+    assert expected <= kinds, kinds

@@ -391,3 +391,35 @@ def test_the_validator_refuses_penetrations_deeper_than_one_millimetre(mover):
     for separation, depth in COLLIDING:
         error = _only_error(build(separation))
         assert "collision: " in error and error.endswith(f"{says} {depth} mm"), (separation, error)
+
+
+# -- a DAG whose edge has two outcomes arriving at one child --------------------------------------
+
+
+def _merged_pick(defect: bool) -> dict:
+    """n0 --pick--> ok (0.5) and again (0.3) both to n1 (a goal leaf), crushed (0.2) to n3,
+    which has an unrefined edge to n4 (an open leaf): with ``defect``, that edge's only outcome
+    has probability 0.5."""
+    data = pick_policy((("ok", 0.5), ("again", 0.3), ("crushed", 0.2)))
+    data["nodes"][0]["edge"]["outcomes"][1]["child"] = 1
+    data["nodes"] = [n for n in data["nodes"] if n["id"] != 2]
+    n3 = node(data, 3)
+    n3["leaf"], n3["edge"] = None, {
+        "action": {"schema": "look", "args": []}, "name": "(look)", "refined": False,
+        "values": [], "segments": [],
+        "outcomes": [{"name": "seen", "probability": 0.5 if defect else 1.0,
+                      "effect": {"add": [], "delete": []}, "child": 4}]}
+    data["nodes"].append({"id": 4, "state": n3["state"], "atoms": n3["atoms"], "leaf": "open",
+                          "edge": None})
+    return data
+
+
+def test_a_node_after_a_child_that_two_outcomes_share_is_checked():
+    """The walk that gives each node its first path meets n1 twice (both outcomes put it on the
+    stack before either is taken off); n3, below them on the stack, must still be reached."""
+    control = _validate(_merged_pick(defect=False))
+    assert control.valid and control.covered_probability == pytest.approx(0.8)
+    report = _validate(_merged_pick(defect=True))
+    assert not report.valid and len(report.errors) == 1, report.errors
+    assert report.errors[0].startswith("path n0 -crushed-> n3: node n3, edge (look): outcome "
+                                       "probabilities [0.5] sum to 0.5"), report.errors
