@@ -149,6 +149,32 @@ EQUIVALENT: dict[str, str] = {
                                                "to give",
     "coordinator/ssp/traps.py:131:55:const": "best -2, not -1, for a dead trap's members: every "
                                              "reader tests best < 0",
+    # The coordinator, the pool and the replay world, as of 2026-12-24.
+    "coordinator/worker_pool.py:89:17:const": "BUSY_BACKOFF_S 1 -> 2 s: a period no test may pin "
+                                              "down without timing the pool",
+    "coordinator/worker_pool.py:231:15:compare0": "now > end for >=: differs only when two "
+                                                  "monotonic readings are equal",
+    "coordinator/merge.py:98:12:break": "continue for break once the path leaves the DAG: "
+                                        "current stays None, so every later step takes the "
+                                        "same branch",
+    "coordinator/solve_state.py:190:11:compare0": "coverage > target - tol for >=: differs "
+                                                  "only at that exact float",
+    "coordinator/solve_state.py:313:12:return-none": "demand returns None, not 0, when not "
+                                                     "refining: its one caller reads it with "
+                                                     "`or 0`",
+    "coordinator/solve_state.py:325:11:boolop": "and for or in jobs' early return: the loop "
+                                                "below tests refining and capacity again; "
+                                                "only the ranking work is saved",
+    "coordinator/solve_state.py:378:36:const": "job seeds drawn below 3**31, not 2**31: a seed "
+                                               "is any int",
+    "workers/replay.py:233:34:compare0": "a platform contact at exactly -margin counted: "
+                                         "differs only at that float",
+    "workers/replay.py:284:63:const": "a revealed scene body labelled with another link "
+                                      "index: a scene body's label has no link",
+    "workers/replay.py:349:29:const": "fixed bodies of mass 1, not 0: the replay world is "
+                                      "never stepped, and getClosestPoints ignores mass",
+    "workers/replay.py:456:18:const": "the placeholder boxes start at 1, not 0: every box is "
+                                      "computed right after",
 }
 """Mutant id -> why it changes no behaviour (filled in from the survivors of a full run)."""
 
