@@ -37,6 +37,7 @@ def _until_hellos(cluster, count: int, timeout: float = 10.0) -> list:
 
 
 def _info(cluster, worker_id: str):
+    """The pool's current view of one worker."""
     return next(i for i in cluster.pool.workers() if i.worker_id == worker_id)
 
 
@@ -56,6 +57,7 @@ def test_both_workers_join_and_say_who_they_are(cluster):
 
 def test_example_job_is_refined_by_a_worker(cluster):
     job = example_job("refine-me", attempt=3)
+    busy_before = {i.worker_id: i.busy_s for i in cluster.pool.workers()}
     sent = time.monotonic()
     worker_id = cluster.pool.submit(job)
     assert worker_id in cluster.worker_ids
@@ -66,8 +68,10 @@ def test_example_job_is_refined_by_a_worker(cluster):
     assert done.result.status == "refined" and done.result.attempt == 3
     assert len(done.result.concretizations) == len(job.steps)
     assert worker_id in cluster.pool.idle_workers()
-    # The worker's busy time is the job's time with it: more than nothing, less than since sent.
-    assert 0.0 < _info(cluster, worker_id).busy_s <= time.monotonic() - sent
+    # The worker's busy time grew by the job's time with it: more than nothing, less than the
+    # time since it was sent (the fixture's workers have run other tests' jobs before).
+    grown = _info(cluster, worker_id).busy_s - busy_before[worker_id]
+    assert 0.0 < grown <= time.monotonic() - sent
 
 
 def test_a_job_for_an_unknown_domain_gets_a_worker_error_and_the_worker_serves_on(cluster):

@@ -22,7 +22,7 @@ from common.refinement import PROTOCOL_VERSION, RefinementFailure, RefinementRes
 from common.transport import Keys, WorkerHello, session_config
 from coordinator.worker_pool import JobDone, JobLost, WorkerJoined, WorkerLeft
 from tests.transport.conftest import example_job
-from tests.transport.test_worker_pool import _slow_job
+from tests.transport.test_worker_pool import _info, _slow_job
 
 SLOW_S = 2.0
 """Budget of the slow jobs: they hold their worker's lease this long, far longer than an
@@ -36,10 +36,6 @@ def _until(cluster, condition: Callable[[], bool], what: str, timeout: float = 1
         if time.monotonic() >= end:
             pytest.fail(f"{what}: not within {timeout} s; workers: {cluster.pool.workers()}")
         cluster.events.pump(0.05)
-
-
-def _info(cluster, worker_id: str):
-    return next(i for i in cluster.pool.workers() if i.worker_id == worker_id)
 
 
 class Impostor:
