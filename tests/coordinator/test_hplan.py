@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 from common.policy_file import policy_from_plain, policy_to_plain
 from common.refinement import RefinementFailure
+from coordinator.events import JobDone
 from coordinator.policy_export import policy_file
 from tests.coordinator.toy import FakeDispatcher, instance, run, submit
 from tests.coordinator.trees import SPLIT, tree_instance
@@ -310,3 +311,59 @@ def test_an_answer_that_ran_out_of_time_blames_its_start_node_unless_it_made_pro
     assert solve.stats.jobs_failed == 1
     blamed = [n.id for n in solve.dag.nodes if n.failures]
     assert blamed == ([solve.dag.root.id] if refined == 0 else [])
+
+
+def test_a_solve_whose_every_route_fails_ends_infeasible():
+    """ROUTES: r1 fails with (blocked r1), then r2 with (blocked r2); with both learned no plan
+    is left from s, so the solve ends ``infeasible`` with nothing covered (not ``solved`` at
+    a goal probability of 0)."""
+    dispatcher = FakeDispatcher(fail=lambda action, n: (f"(blocked {action.args[-1]})",))
+    solve, snaps = run(ROUTES, dispatcher, time_limit=20.0)
+    assert solve.status == "infeasible" and snaps[-1].coverage == 0.0
+    assert solve.stats.jobs_failed >= 2
+
+
+class Crashing(FakeDispatcher):
+    """Every answer to a job that moves along ``rh`` comes back as a crashed executor's."""
+
+    def events(self, timeout):
+        crashed = RefinementFailure(None, (), "worker error: killed by SIGSEGV")
+        return [JobDone(e.worker_id, _replace(e.result, status="crashed", concretizations=(),
+                                              failure=crashed))
+                if isinstance(e, JobDone) and "rh" in {a for s in e.result.concretizations
+                                                        for a in s.action.args} else e
+                for e in super().events(timeout)]
+
+
+def test_a_node_whose_job_crashes_workers_three_times_is_given_up_and_the_rest_solves():
+    """TOSS: the h branch (0.8) moves along rh, and each try crashes its worker's executor.
+    After the third crash node h is ``failed`` with the reason kept; the t branch (0.2) is
+    refined, and the solve ends there."""
+    solve, snaps = run(TOSS, Crashing(workers_count=2), time_limit=20.0)
+    (h,) = [n for n in solve.dag.nodes if n.crashed_on]
+    assert len(h.crashed_on) == 3 and h.kind == "failed"
+    assert "crashed workers 3 times" in h.reason and "SIGSEGV" in h.reason
+    assert solve.status == "partial" and snaps[-1].coverage == pytest.approx(0.2)
+    assert solve.stats.crashes == 3
+
+
+def test_jobs_hands_out_at_most_the_capacity_asked_for():
+    """COINS has many frontier nodes at once: one job when one is asked for, however many
+    could go out."""
+    dispatcher = FakeDispatcher(workers_count=1, hold=True)
+    scheduler, problem = submit(COINS, dispatcher)
+    for _ in range(2000):
+        scheduler.advance()
+        if problem.state.refining:
+            break
+        scheduler.wait(0.005)
+    dispatcher.hold = False
+    for _ in range(2000):  # until the first answers are in: their outcomes are frontier nodes
+        if problem.state.demand(8) >= 2:
+            break
+        scheduler.wait(0.005)
+        scheduler.advance()
+    assert problem.state.demand(8) >= 2
+    jobs = problem.state.jobs(1)
+    assert len(jobs) == 1
+    problem.state.release(jobs[0])
