@@ -281,8 +281,7 @@ class ReplayWorld:
         for other in others:
             hit = self._deepest(body, other)
             if hit:
-                found.append(Penetration(self._label(body, hit[1]), self._label(other, hit[2]),
-                                         -hit[0]))
+                found.append(Penetration(name, self._label(other, hit[2]), -hit[0]))
         return found
 
     def close(self) -> None:
@@ -453,12 +452,10 @@ def _load(scene: Scene, client: int) -> ReplayWorld:
         robot_links=tuple(with_geometry),
         body_links={bid: tuple(range(-1, p.getNumJoints(bid, physicsClientId=client)))
                     for bid in bodies.values()},
-        _boxes=[((0.0,) * 3,) * 2] * len(bodies),
         _box_row={bid: row for row, bid in enumerate(bodies.values())},
         _pair_rows=tuple((with_geometry.index(a), with_geometry.index(b)) for a, b in self_pairs),
     )
-    for bid in bodies.values():
-        world._refresh_box(bid)
+    world._boxes.extend(world._body_box(bid) for bid in bodies.values())
     if spec.home or spec.base_dims:
         world.set_config(spec.vector_from_config(spec.home_config()))
     return world
