@@ -165,16 +165,14 @@ EQUIVALENT: dict[str, str] = {
     "coordinator/solve_state.py:325:11:boolop": "and for or in jobs' early return: the loop "
                                                 "below tests refining and capacity again; "
                                                 "only the ranking work is saved",
+    "coordinator/solve_state.py:336:33:compare0": "an exploration step when random() equals "
+                                                  "its chance exactly (1 in 2**53 per try)",
     "coordinator/solve_state.py:378:36:const": "job seeds drawn below 3**31, not 2**31: a seed "
                                                "is any int",
     "workers/replay.py:233:34:compare0": "a platform contact at exactly -margin counted: "
                                          "differs only at that float",
-    "workers/replay.py:284:63:const": "a revealed scene body labelled with another link "
-                                      "index: a scene body's label has no link",
-    "workers/replay.py:349:29:const": "fixed bodies of mass 1, not 0: the replay world is "
+    "workers/replay.py:348:29:const": "fixed bodies of mass 1, not 0: the replay world is "
                                       "never stepped, and getClosestPoints ignores mass",
-    "workers/replay.py:456:18:const": "the placeholder boxes start at 1, not 0: every box is "
-                                      "computed right after",
 }
 """Mutant id -> why it changes no behaviour (filled in from the survivors of a full run)."""
 
