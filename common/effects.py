@@ -46,31 +46,20 @@ NOTHING = Change(0, 0, 0.0)
 
 @dataclass(frozen=True)
 class Outcome:
-    """One way an action can turn out in a given state: probability and the change it makes."""
+    """One way an action can turn out in a given state: probability and the change it makes. The
+    successor is ``(state & ~delete) | add`` (deletes first, so an add wins), as
+    ``GroundTask.transition`` computes it."""
 
     probability: float
     add: int
     delete: int
     cost: float
 
-    def apply(self, state: int) -> int:
-        """The successor state (deletes first, then adds, so an add wins)."""
-        return (state & ~self.delete) | self.add
-
 
 def outcome_distribution(effect: GroundEffect, state: int) -> list[Outcome]:
     """The outcomes of ``effect`` in ``state``, with equal changes merged; probabilities sum to 1."""
-    merged: dict[tuple[int, int], list[float]] = {}
-    for prob, add, delete, cost in _distribution(effect, state):
-        if prob <= 0.0:
-            continue
-        slot = merged.get((add, delete))
-        if slot is None:
-            merged[(add, delete)] = [prob, prob * cost]
-        else:
-            slot[0] += prob
-            slot[1] += prob * cost
-    return [Outcome(p, add, delete, pc / p) for (add, delete), (p, pc) in merged.items()]
+    dist = _merge([entry for entry in _distribution(effect, state) if entry[0] > 0.0])
+    return [Outcome(p, add, delete, cost) for p, add, delete, cost in dist]
 
 
 def _distribution(effect: GroundEffect, state: int) -> list[tuple[float, int, int, float]]:

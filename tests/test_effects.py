@@ -142,3 +142,29 @@ def test_a_conditional_effect_is_recomputed_for_states_that_differ_in_its_condit
     assert after(["(a)", "(b)"]) == {frozenset({"(b)"})}
     assert after(["(a)"]) == {frozenset({"(a)"})}
     assert after(["(a)", "(c)"]) == {frozenset({"(c)"})}
+
+
+COSTED_FORMS = """
+(define (domain costs)
+  (:requirements :probabilistic-effects :action-costs)
+  (:predicates (a) (b))
+  (:functions (total-cost))
+  (:action act :parameters () :effect
+    (probabilistic 0.5 (and (a) (increase (total-cost) 2))
+                   0.25 (and (a) (increase (total-cost) 4))
+                   0.25 (and (b) (increase (total-cost) 8)))))
+(define (problem costs-1) (:domain costs) (:init) (:goal (a)))
+"""
+
+
+def test_outcomes_with_the_same_change_merge_with_their_mean_cost(write_pddl):
+    """Two branches add (a), at costs 2 and 4 with probabilities 0.5 and 0.25: one outcome of
+    probability 0.75 and cost (0.5 * 2 + 0.25 * 4) / 0.75 = 8/3; (b) at 8 stays apart. The
+    action's expected cost is 0.75 * 8/3 + 0.25 * 8 = 4."""
+    task = ground(load([write_pddl("costs.pddl", COSTED_FORMS)]))
+    (action,) = [a.index for a in task.actions if a.schema == "act"]
+    outcomes = {frozenset(task.atoms_of(o.add)): (o.probability, o.cost)
+                for o in task.outcomes(action, task.init)}
+    assert outcomes == {frozenset({"(a)"}): (pytest.approx(0.75), pytest.approx(8 / 3)),
+                        frozenset({"(b)"}): (pytest.approx(0.25), pytest.approx(8.0))}
+    assert task.transition(action, task.init).cost == pytest.approx(4.0)
