@@ -146,7 +146,6 @@ class SolveState:
         self._ended = self.elapsed()
         if self.planner is not None:
             self.planner.close()
-        self._changed()
 
     def elapsed(self) -> float:
         """Seconds since the solve began (grounding included), frozen once it has ended."""
