@@ -365,6 +365,11 @@ def test_h_max_with_unequal_costs_is_the_dearest_goal_atom(write_pddl):
     task = ground(load([write_pddl("costed.pddl", COSTED)]))
     h = HMax(task)
     assert h(task.init) == 5.0 and h.steps(task.init) == 2.0
+    # Two costs only (2 and 3, without c and its goal atom): still 2 + 3, not two steps of one.
+    two = ground(load([write_pddl("two.pddl", COSTED.replace(
+        "(:action c :parameters () :effect (and (q) (increase (total-cost) 1)))", "").replace(
+        "(:goal (and (g) (q)))", "(:goal (g))"))]))
+    assert HMax(two)(two.init) == 5.0
     assert h(task.state_from_atoms(["(p1)"])) == 3.0  # g by b alone; q is cheaper
     result = solve(task, max_time=BUDGET_S)
     assert result.goal_probability == 1.0 and result.expected_cost == pytest.approx(6.0)

@@ -17,7 +17,7 @@ from common.refinement import RefinementFailure
 from coordinator.events import JobDone
 from coordinator.policy_export import policy_file
 from tests.coordinator.toy import FakeDispatcher, instance, run, submit
-from tests.coordinator.trees import SPLIT, tree_instance
+from tests.coordinator.trees import SPLIT, Tree, tree_instance
 
 ROUTES = instance(
     "routes", "g m - loc r1 r2 r3 - traj",
@@ -367,3 +367,33 @@ def test_jobs_hands_out_at_most_the_capacity_asked_for():
     jobs = problem.state.jobs(1)
     assert len(jobs) == 1
     problem.state.release(jobs[0])
+
+
+def test_a_root_solve_of_thousands_of_states_gets_the_solves_time_limit():
+    """A chain of 13 coin flips has 2**13 leaves: the root solve expands more states than the
+    solver's clock check interval, so it runs on the budget the time limit leaves it (20 s,
+    far more than it needs). A target of 1e-4 ends the solve after its first job: 12 flips
+    followed, and the last flip refined with both its outcomes at the goal, 2 * 2**-13."""
+    from bench.scale import chain_instance
+
+    solve, snaps = run(chain_instance(13), FakeDispatcher(), time_limit=20.0,
+                       target_coverage=1e-4)
+    assert solve.status == "partial" and snaps[-1].coverage == pytest.approx(2.0 ** -12)
+
+
+def test_an_ended_solve_leaves_no_planner_thread_behind():
+    """Each solve plans in a thread of its own; once the solve has ended, the thread is gone (a
+    service runs thousands of solves)."""
+    import threading
+    import time
+
+    def planners() -> set[threading.Thread]:
+        return {t for t in threading.enumerate() if t.name == "stamp-planner"}
+
+    before = planners()
+    for tree in (SPLIT, Tree(1, ((1, "dead"),))):
+        run(tree_instance(tree), FakeDispatcher(), time_limit=20.0)
+    deadline = time.monotonic() + 5.0
+    while planners() - before and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not planners() - before

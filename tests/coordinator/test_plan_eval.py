@@ -105,6 +105,11 @@ def test_sum_frontier_is_thinned_to_the_64_best_ratios():
     candidates = [(float(k), k / (k + 1) / 2, 0, k) for k in range(1, 101)]
     frontier = prune(list(reversed(candidates)), SUM)
     assert [c[3] for c in frontier] == list(range(1, 65))
+    # Probability k**2 / 10**4 instead: the ratio k / 10**4 rises with k, so the 64 best are
+    # the 64 dearest, k = 37..100 (cheapest first, as a frontier is kept).
+    candidates = [(float(k), k * k / 1e4, 0, k) for k in range(1, 101)]
+    frontier = prune(candidates, SUM)
+    assert [c[3] for c in frontier] == list(range(37, 101))
 
 
 def test_unknown_cost_model_is_named():

@@ -212,6 +212,7 @@ def test_answers_for_jobs_the_scheduler_did_not_send_are_dropped_not_merged():
     first = dispatcher.submitted[0]
     assert first.job_id.startswith(f"{scheduler.token}/{problem.id}/")
     before = (scheduler.dropped, problem.state.stats.refined_actions)
+    assert scheduler.foreign == 0
     # The same answer again, as another scheduler's job (another token) and as a late one.
     from dataclasses import replace
 
@@ -221,6 +222,7 @@ def test_answers_for_jobs_the_scheduler_did_not_send_are_dropped_not_merged():
     scheduler.wait()
     scheduler.advance()
     assert scheduler.dropped == before[0] + 2
+    assert scheduler.foreign == 1  # the other scheduler's; the late one was ours
     assert problem.state.stats.refined_actions == before[1]
 
 

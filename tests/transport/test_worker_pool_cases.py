@@ -193,6 +193,57 @@ def test_holding_the_scene_counts_before_having_run_the_problem(cluster):
     assert events.done("scene-next")["scene-next"].worker_id == holder
 
 
+def test_a_pool_opened_after_its_workers_joined_sees_them_at_once(cluster):
+    """Both workers hold their tokens before this second pool exists: it learns of them from
+    the tokens' history on its first call, not at its first roll call (ROLL_CALL_S later)."""
+    from coordinator.worker_pool import ROLL_CALL_S, WorkerPool
+
+    started = time.monotonic()
+    with WorkerPool(cluster.session) as late:
+        joined: set[str] = set()
+        while len(joined) < 2 and time.monotonic() - started < ROLL_CALL_S / 2:
+            joined |= {e.worker_id for e in late.events(0.1) if isinstance(e, WorkerJoined)}
+        assert joined == set(cluster.worker_ids)
+
+
+def test_a_pool_opened_while_a_worker_runs_another_coordinators_job_keeps_off_it(cluster):
+    """The worker's busy token (for the first pool's job) exists before the second pool does:
+    from the token's history the second pool knows the worker is busy elsewhere, and offers it
+    nothing until the job is done."""
+    from coordinator.worker_pool import WorkerPool
+
+    worker_id = cluster.worker_ids[0]
+    slow = _slow_job("slow-seen-late", SLOW_S)
+    assert cluster.pool.submit(slow, worker_id=worker_id) == worker_id
+    deadline = time.monotonic() + 10
+    while not any(r.ok is not None for r in
+                  cluster.session.liveliness().get(Keys().all_busy, timeout=0.5)):
+        assert time.monotonic() < deadline, "the worker never said it was busy"
+    with WorkerPool(cluster.session) as late:
+        while _state(late, worker_id) is None:
+            assert time.monotonic() < deadline, "the second pool never saw the worker"
+            late.events(0.05)
+        late.events(0.2)
+        assert _state(late, worker_id) == "elsewhere"
+        assert late.submit(example_job("too-soon"), worker_id=worker_id) is None
+        assert not _answered(cluster, "slow-seen-late")  # all this while it was running
+        cluster.events.done("slow-seen-late", timeout=SLOW_S + 10)
+        while _state(late, worker_id) != "idle":
+            assert time.monotonic() < deadline + SLOW_S, "the worker stayed busy elsewhere"
+            late.events(0.05)
+
+
+def _state(pool, worker_id: str) -> str | None:
+    """A pool's state for one worker (``None``: it does not know the worker)."""
+    return next((i.state for i in pool.workers() if i.worker_id == worker_id), None)
+
+
+def _answered(cluster, job_id: str) -> bool:
+    """Whether the first pool has heard the answer to ``job_id`` (without waiting)."""
+    cluster.events.pump(0.0)
+    return any(isinstance(e, JobDone) and e.result.job_id == job_id for e in cluster.events.backlog)
+
+
 def test_events_waits_its_timeout_out_when_nothing_happens(cluster):
     """``events(timeout)`` returns nothing only after ``timeout`` seconds (a loop around it
     sleeps there rather than spinning). A lower bound: a loaded machine only makes it longer."""

@@ -137,3 +137,41 @@ def test_each_penetration_names_the_parts_that_meet_and_how_deep(make, held_name
     expected |= {("held", "robot")} if held is not None else set()
     expected |= {("platform", "robot")} if world.platform is not None else set()
     assert expected <= kinds, kinds
+
+
+def test_a_flying_robot_holds_in_its_own_frame():
+    """A robot without an end-effector link (the UAV of ``box_world``) grasps in its base frame:
+    at (x, y, z, yaw) its end-effector pose is that point, turned by yaw about z."""
+    import math
+
+    world = load_replay_world(box_world(0))
+    try:
+        world.set_config([0.5, -1.0, 1.2, math.pi / 2])
+        pose = world.ee_pose()
+    finally:
+        world.close()
+    assert pose.position == pytest.approx((0.5, -1.0, 1.2), abs=1e-6)  # Bullet: float32
+    half = math.sqrt(0.5)  # a quarter turn about z: (x, y, z, w) = (0, 0, sin 45, cos 45)
+    assert pose.orientation == pytest.approx((0.0, 0.0, half, half), abs=1e-6)
+
+
+def test_what_rides_on_the_held_object_moves_with_it():
+    """can2 carried on can1 (5 cm above it, a quarter turn about z): wherever the arm takes
+    can1, can2 is at can1's pose times that offset."""
+    world = load_replay_world(pick_place_scene().scene)
+    rng = random.Random(5)
+    held, rel = HeldObject("can1", Pose((0.0, 0.0, 0.1))), Pose((0.0, 0.0, 0.05),
+                                                                 (0.0, 0.0, 0.7071068, 0.7071068))
+    try:
+        for _ in range(5):
+            world.set_config([rng.uniform(lo, hi) for lo, hi in world.joint_limits])
+            world.carry(held, [("can2", rel)])
+            base = world.held_pose(held)
+            want = p.multiplyTransforms(base.position, base.orientation, rel.position,
+                                        rel.orientation)
+            got = p.getBasePositionAndOrientation(world.bodies["can2"],
+                                                  physicsClientId=world.client)
+            assert got[0] == pytest.approx(want[0], abs=1e-6)
+            assert got[1] == pytest.approx(want[1], abs=1e-6)
+    finally:
+        world.close()
