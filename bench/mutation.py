@@ -9,7 +9,7 @@ test may run the line in another process, where coverage does not see it). A mut
 ``--timeout`` (a mutant that makes the code loop: also caught), and **survived** when they pass. The score is killed + timeout over all mutants; the
 mutants in ``EQUIVALENT`` (no behaviour changes) are listed with their reason and are not
 counted as killed. ``NAMED`` are the hand-written bugs the suite once missed; each must be
-killed.
+killed. Both tables are in ``bench/mutation_cases.py``.
 
 Results go to ``bench/results/mutation.json`` after every mutant (``--resume`` skips those done
 on an unchanged module), and the table and the survivors to stdout.
@@ -34,10 +34,11 @@ import sys
 import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from mutation_cases import EQUIVALENT, NAMED  # noqa: E402
 from mutation_ops import Mutant, apply, mutants  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -79,102 +80,12 @@ NAMED_ONLY_TESTS = {
 """Modules only the named bugs change."""
 
 
-@dataclass(frozen=True)
-class Named:
-    """A hand-written bug: ``old`` (text that occurs once in ``module``) becomes ``new``."""
-
-    name: str
-    module: str
-    old: str
-    new: str
-
-
-NAMED = [
-    Named("held object not checked against the scene", "workers/replay.py",
-          "        if held_id is not None:\n            held_box",
-          "        if False:\n            held_box"),
-    Named("priority 1/c, ignoring p", "coordinator/solve_state.py",
-          "return reach[node.id] * ev.best_ratio / (1 + node.failures)",
-          "return ev.best_ratio / (1 + node.failures)"),
-    Named("priority without the failure penalty", "coordinator/solve_state.py",
-          "return reach[node.id] * ev.best_ratio / (1 + node.failures)",
-          "return reach[node.id] * ev.best_ratio"),
-    Named("result matched by job id alone", "coordinator/worker_pool.py",
-          "current = lease is not None and (lease.job.job_id, lease.job.attempt) == answer",
-          "current = lease is not None and lease.job.job_id == answer[0]"),
-    Named("no preference for the worker that ran the problem", "coordinator/pool_workers.py",
-          "rank = (digest not in w.info.scenes) * 2 + (w.last_problem != problem)",
-          "rank = (digest not in w.info.scenes) * 2"),
-    Named("lazy abstraction behaves as eager", "coordinator/solve_state.py",
-          'if self.options.abstraction == "lazy":', "if False:"),
-    Named("LAO* never converges (every test must fail on its budget, none hang)",
-          "coordinator/ssp/lao.py",
-          "if tips == 0 and p_residual < EPSILON and not self._has_tips(root):", "if False:"),
-    Named("a node labelled solved before its greedy successors are", "coordinator/ssp/lao.py",
-          "if not SOLVED[child]:", "if False:"),
-    Named("outcome cache keyed without the state", "common/ground_task.py",
-          "key = (action, state & mask)", "key = (action, 0)"),
-    Named("collision margin 10 cm instead of 1 mm", "workers/collision.py",
-          "PENETRATION_MARGIN = 1e-3", "PENETRATION_MARGIN = 0.1"),
-]
-
 TEST_TIMEOUT_S = 90.0
 """The longest one test may run under a mutant (pytest-timeout): clean, every module's whole
 test list but the SSP one (96 s, some 40 tests) runs in less."""
 MAX_TIMEOUT_S = 150.0
 """The longest a mutant may run before it counts as caught by timeout (the tests' solver
 budgets are 60 s: a mutant that makes a solver loop fails one test in about that time)."""
-
-EQUIVALENT: dict[str, str] = {
-    "coordinator/worker_pool.py:86:14:const": "ROLL_CALL_S 5 -> 6 s: a period no test may pin "
-                                              "down without timing the pool",
-    # Line numbers of the solver as of the solved labels (2026-12-22).
-    "coordinator/ssp/lao.py:129:55:compare0": "bc <= INFINITY in a backup's change: an infinite "
-                                              "cost is a change for one pass, then old and new "
-                                              "are both infinite; the same values",
-    "coordinator/ssp/lao.py:197:41:compare0": "qp > bp - TIE for >=: differs only when the two "
-                                              "floats are exactly TIE apart",
-    "coordinator/ssp/lao.py:235:20:continue": "break after a fresh tip turns terminal: the pass "
-                                              "ends early and the next one goes on; the same "
-                                              "values, more passes",
-    "coordinator/ssp/lao.py:283:8:return-none": "_has_tips returns None for False: only its "
-                                                "truth is read",
-    "coordinator/ssp/graph.py:72:26:const": "a fresh node's best -2, not -1: every reader "
-                                            "tests best < 0",
-    "coordinator/ssp/graph.py:98:31:const": "1 step, not 0, for a state the zero heuristic finds "
-                                            "open: steps only count against steps left, and a "
-                                            "node with none left is terminal before",
-    "coordinator/ssp/traps.py:54:24:compare0": "one more sweep of the leaving policy once "
-                                               "every member has an action: it finds none "
-                                               "to give",
-    "coordinator/ssp/traps.py:131:55:const": "best -2, not -1, for a dead trap's members: every "
-                                             "reader tests best < 0",
-    # The coordinator, the pool and the replay world, as of 2026-12-24.
-    "coordinator/worker_pool.py:89:17:const": "BUSY_BACKOFF_S 1 -> 2 s: a period no test may pin "
-                                              "down without timing the pool",
-    "coordinator/worker_pool.py:231:15:compare0": "now > end for >=: differs only when two "
-                                                  "monotonic readings are equal",
-    "coordinator/merge.py:98:12:break": "continue for break once the path leaves the DAG: "
-                                        "current stays None, so every later step takes the "
-                                        "same branch",
-    "coordinator/solve_state.py:190:11:compare0": "coverage > target - tol for >=: differs "
-                                                  "only at that exact float",
-    "coordinator/solve_state.py:313:12:return-none": "demand returns None, not 0, when not "
-                                                     "refining: its one caller reads it with "
-                                                     "`or 0`",
-    "coordinator/solve_state.py:325:11:boolop": "and for or in jobs' early return: the loop "
-                                                "below tests refining and capacity again; "
-                                                "only the ranking work is saved",
-    "coordinator/solve_state.py:336:33:compare0": "an exploration step when random() equals "
-                                                  "its chance exactly (1 in 2**53 per try)",
-    "coordinator/solve_state.py:378:36:const": "job seeds drawn below 3**31, not 2**31: a seed "
-                                               "is any int",
-    "workers/replay.py:233:34:compare0": "a platform contact at exactly -margin counted: "
-                                         "differs only at that float",
-    "workers/replay.py:348:29:const": "fixed bodies of mass 1, not 0: the replay world is "
-                                      "never stepped, and getClosestPoints ignores mass",
-}
-"""Mutant id -> why it changes no behaviour (filled in from the survivors of a full run)."""
 
 
 def _digest(path: Path) -> str:

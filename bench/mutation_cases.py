@@ -1,0 +1,124 @@
+"""What ``bench/mutation.py`` knows beyond the generated mutants: the named bugs the suite once
+let through (each must be killed), and the surviving mutants that change no behaviour, with
+the reason (listed, not counted as killed)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Named:
+    """A hand-written bug: ``old`` (text that occurs once in ``module``) becomes ``new``."""
+
+    name: str
+    module: str
+    old: str
+    new: str
+
+
+NAMED = [
+    Named("held object not checked against the scene", "workers/replay.py",
+          "        if held_id is not None:\n            held_box",
+          "        if False:\n            held_box"),
+    Named("priority 1/c, ignoring p", "coordinator/solve_state.py",
+          "return reach[node.id] * ev.best_ratio / (1 + node.failures)",
+          "return ev.best_ratio / (1 + node.failures)"),
+    Named("priority without the failure penalty", "coordinator/solve_state.py",
+          "return reach[node.id] * ev.best_ratio / (1 + node.failures)",
+          "return reach[node.id] * ev.best_ratio"),
+    Named("result matched by job id alone", "coordinator/worker_pool.py",
+          "current = lease is not None and (lease.job.job_id, lease.job.attempt) == answer",
+          "current = lease is not None and lease.job.job_id == answer[0]"),
+    Named("no preference for the worker that ran the problem", "coordinator/pool_workers.py",
+          "rank = (digest not in w.info.scenes) * 2 + (w.last_problem != problem)",
+          "rank = (digest not in w.info.scenes) * 2"),
+    Named("lazy abstraction behaves as eager", "coordinator/solve_state.py",
+          'if self.options.abstraction == "lazy":', "if False:"),
+    Named("LAO* never converges (every test must fail on its budget, none hang)",
+          "coordinator/ssp/lao.py",
+          "if tips == 0 and p_residual < EPSILON and not self._has_tips(root):", "if False:"),
+    Named("a node labelled solved before its greedy successors are", "coordinator/ssp/lao.py",
+          "if not SOLVED[child]:", "if False:"),
+    Named("outcome cache keyed without the state", "common/ground_task.py",
+          "key = (action, state & mask)", "key = (action, 0)"),
+    Named("collision margin 10 cm instead of 1 mm", "workers/collision.py",
+          "PENETRATION_MARGIN = 1e-3", "PENETRATION_MARGIN = 0.1"),
+]
+
+
+EQUIVALENT: dict[str, str] = {
+    "coordinator/worker_pool.py:86:14:const": "ROLL_CALL_S 5 -> 6 s: a period no test may pin "
+                                              "down without timing the pool",
+    # Line numbers of the solver as of the solved labels (2026-12-22).
+    "coordinator/ssp/lao.py:129:55:compare0": "bc <= INFINITY in a backup's change: an infinite "
+                                              "cost is a change for one pass, then old and new "
+                                              "are both infinite; the same values",
+    "coordinator/ssp/lao.py:197:41:compare0": "qp > bp - TIE for >=: differs only when the two "
+                                              "floats are exactly TIE apart",
+    "coordinator/ssp/lao.py:235:20:continue": "break after a fresh tip turns terminal: the pass "
+                                              "ends early and the next one goes on; the same "
+                                              "values, more passes",
+    "coordinator/ssp/lao.py:283:8:return-none": "_has_tips returns None for False: only its "
+                                                "truth is read",
+    "coordinator/ssp/graph.py:72:26:const": "a fresh node's best -2, not -1: every reader "
+                                            "tests best < 0",
+    "coordinator/ssp/graph.py:98:31:const": "1 step, not 0, for a state the zero heuristic finds "
+                                            "open: steps only count against steps left, and a "
+                                            "node with none left is terminal before",
+    "coordinator/ssp/traps.py:54:24:compare0": "one more sweep of the leaving policy once "
+                                               "every member has an action: it finds none "
+                                               "to give",
+    "coordinator/ssp/traps.py:131:55:const": "best -2, not -1, for a dead trap's members: every "
+                                             "reader tests best < 0",
+    # The coordinator, the pool and the replay world, as of 2026-12-24.
+    "coordinator/worker_pool.py:89:17:const": "BUSY_BACKOFF_S 1 -> 2 s: a period no test may pin "
+                                              "down without timing the pool",
+    "coordinator/worker_pool.py:231:15:compare0": "now > end for >=: differs only when two "
+                                                  "monotonic readings are equal",
+    "coordinator/merge.py:98:12:break": "continue for break once the path leaves the DAG: "
+                                        "current stays None, so every later step takes the "
+                                        "same branch",
+    "coordinator/solve_state.py:190:11:compare0": "coverage > target - tol for >=: differs "
+                                                  "only at that exact float",
+    "coordinator/solve_state.py:313:12:return-none": "demand returns None, not 0, when not "
+                                                     "refining: its one caller reads it with "
+                                                     "`or 0`",
+    "coordinator/solve_state.py:325:11:boolop": "and for or in jobs' early return: the loop "
+                                                "below tests refining and capacity again; "
+                                                "only the ranking work is saved",
+    "coordinator/solve_state.py:336:33:compare0": "an exploration step when random() equals "
+                                                  "its chance exactly (1 in 2**53 per try)",
+    "coordinator/solve_state.py:378:36:const": "job seeds drawn below 3**31, not 2**31: a seed "
+                                               "is any int",
+    "workers/replay.py:233:34:compare0": "a platform contact at exactly -margin counted: "
+                                         "differs only at that float",
+    "workers/replay.py:348:29:const": "fixed bodies of mass 1, not 0: the replay world is "
+                                      "never stepped, and getClosestPoints ignores mass",
+    "coordinator/scheduler.py:53:9:const": "POLL_S 0.05 -> 1.05 s: the longest wait of a turn "
+                                           "with nothing to do; every event ends it sooner",
+    "coordinator/worker_pool.py:114:86:const": "a coordinator id of 10 hex digits, not 8",
+    "coordinator/pool_workers.py:75:27:const": "refused_until 1.0, not 0.0: monotonic time is "
+                                               "seconds since boot, past 1 before any pool",
+    "coordinator/ssp/lao.py:110:23:unary": "the argmax's first best 1, not -1: the first "
+                                           "transition replaces it (any qp >= 0 beats bp -1), "
+                                           "and without one the dead-end branch sets -1",
+    "coordinator/ssp/lao.py:110:24:const": "the argmax's first best -2: as above",
+    "coordinator/ssp/lao.py:110:28:const": "the argmax's first bp -2.0: any qp >= 0 beats it, "
+                                           "as it beats -1.0",
+    "coordinator/ssp/lao.py:118:15:compare0": "qp >= bp + TIE for >: differs only when the two "
+                                              "floats are exactly TIE apart",
+    "coordinator/ssp/graph.py:72:25:unary": "a fresh node's best 1, not -1: it is read only "
+                                            "after its expansion's backup sets it",
+    "coordinator/ssp/traps.py:48:12:return-none": "no leaving policy (None for {}) for a set "
+                                                  "without an exit: it is asked only of sets "
+                                                  "with one (a dead set's members act no more)",
+    "coordinator/ssp/heuristics.py:45:35:compare0": "an equal cost replaces an equal cost",
+    "coordinator/plan_eval.py:109:48:const": "the thinned frontier sorted by probability, not "
+                                             "cost: on an undominated frontier both rise "
+                                             "together",
+    "common/conditions.py:58:15:const": "a disjunction's atom mask with atom 0 added: the "
+                                        "outcome cache is keyed on one atom more, the "
+                                        "outcomes are the same",
+}
+"""Mutant id -> why it changes no behaviour (filled in from the survivors of a full run)."""
