@@ -295,3 +295,37 @@ def test_forgetting_an_ended_problem_keeps_the_answers_of_the_others():
     run_all(scheduler)
     assert toss.state.status == "solved" and toss.last.coverage == pytest.approx(1.0)
     assert scheduler.problems() == [toss]
+
+
+class Described(FakeDispatcher):
+    """Workers described as the pool describes them (``WorkerInfo``), holding their jobs."""
+
+    def workers(self):
+        from coordinator.pool_workers import WorkerInfo
+
+        holding = {worker: job_id for job_id, (worker, _) in self.in_flight.items()}
+        return [WorkerInfo(w, joined_at=0.0, job_id=holding.get(w)) for w in self._names()]
+
+    def _names(self) -> list[str]:
+        return FakeDispatcher.workers(self)
+
+    def idle_workers(self) -> list[str]:
+        busy = {w for w, _ in self.in_flight.values()}
+        return [w for w in self._names() if w not in busy]
+
+
+def test_the_worker_rows_name_the_problem_whose_job_each_worker_holds():
+    dispatcher = Described(workers_count=2, hold=lambda job: bool(job.steps))
+    scheduler = Scheduler(dispatcher)
+    chain = scheduler.submit(CHAIN, SolveOptions(time_limit=20.0))
+    for _ in range(2000):  # until its one job is out (CHAIN has one path: one job at a time)
+        scheduler.advance()
+        if chain.state.leases:
+            break
+        scheduler.wait(0.005)
+    assert len(chain.state.leases) == 1
+    rows = {r["worker_id"]: r["problem"] for r in scheduler.worker_rows()}
+    assert sorted(rows.values(), key=str) == [None, chain.id]  # one holds chain's job
+    dispatcher.hold = False
+    run_all(scheduler)
+    assert [r["problem"] for r in scheduler.worker_rows()] == [None, None]

@@ -253,8 +253,13 @@ def test_events_waits_its_timeout_out_when_nothing_happens(cluster):
         started = time.monotonic()
         if pool.events(0.3) == []:
             assert time.monotonic() - started >= 0.3
-            return
-    pytest.fail("events kept coming with no job out")
+            break
+    else:
+        pytest.fail("events kept coming with no job out")
+    # And no wait at all when asked for none (an upper bound far above any scheduling delay).
+    started = time.monotonic()
+    pool.events(0.0)
+    assert time.monotonic() - started < 0.5
 
 
 def test_a_worker_speaking_another_protocol_is_never_given_a_job(cluster, impostor, caplog):
