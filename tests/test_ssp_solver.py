@@ -93,20 +93,41 @@ SPIN = """
 """
 
 
-def test_a_free_self_loop_is_a_trap_whose_policy_takes_the_exit(write_pddl):
-    """Once ready, spinning costs nothing and keeps the optimistic P, so (ready) is a trap whose
-    P collapses to the risky exit's 0.5; spinning and risking then tie on P and on cost (1
-    either way), and a policy that keeps spinning never reaches the goal. Costs do not grow in
-    this trap, so the solve must not stop before the start is backed up with the collapsed P.
-    Derived by hand: P 0.5, cost 1 + 1 = 2, policy go then risk."""
+def test_a_free_self_loop_is_left_out_and_the_policy_takes_the_exit(write_pddl):
+    """Once ready, spinning changes nothing and costs nothing: kept, it would hold (ready)'s
+    optimistic P and C up by itself (a trap of one state, whose P only trap elimination
+    would bring down to the exit's 0.5) and a policy that spins never reaches the goal. It is
+    left out when (ready) is expanded. Derived by hand: P 0.5, cost 1 + 1 = 2, policy go then
+    risk."""
     task = ground(load([write_pddl("spin.pddl", SPIN)]))
     solver = LAOStar(task)
     result = solver.solve(task.init, max_time=BUDGET_S)
     assert (result.goal_probability, result.expected_cost) == (0.5, 2.0)
-    assert solver.traps.collapsed  # the case this is about
     ready = task.state_from_atoms(["(ready)"])
+    node = solver.graph.ids[ready]
+    assert sorted(task.actions[a].name for _, _, a in solver.graph.transitions[node]) == [
+        "(risk)"]
+    assert not solver.traps.collapsed
     assert [task.actions[result.policy[s]].name for s in (task.init, ready)] == ["(go)", "(risk)"]
     assert policy_goal_probability(task, result.policy, task.init) == 0.5
+
+
+SAFE_SPIN = SPIN.replace("(:action risk", """(:action safe :parameters () :precondition (and (ready) (not (lost)))
+    :effect (and (increase (total-cost) 3) (done)))
+  (:action risk""")
+"""SPIN with a second way out: ``safe`` reaches the goal surely, at cost 3."""
+
+
+def test_a_trap_with_two_exits_is_left_by_the_surer_one_not_the_cheaper(write_pddl):
+    """(ready) is a trap again (spinning is free); its exits are ``risk`` (P 0.5, cost 1) and
+    ``safe`` (P 1, cost 3). The better P decides before the cost: by hand P 1, cost 1 + 3 = 4,
+    policy go then safe."""
+    task = ground(load([write_pddl("safe-spin.pddl", SAFE_SPIN)]))
+    result = LAOStar(task).solve(task.init, max_time=BUDGET_S)
+    assert (result.goal_probability, result.expected_cost) == (1.0, 4.0)
+    ready = task.state_from_atoms(["(ready)"])
+    assert [task.actions[result.policy[s]].name for s in (task.init, ready)] == ["(go)", "(safe)"]
+    assert policy_goal_probability(task, result.policy, task.init) == 1.0
 
 
 TWO_DOORS = """

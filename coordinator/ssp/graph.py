@@ -113,7 +113,11 @@ class SearchGraph:
 
     def expand(self, i: int) -> None:
         """Generate the transitions of node ``i`` (and its new successors); a node without
-        applicable actions becomes terminal at ``(0, 0)``."""
+        applicable actions becomes terminal at ``(0, 0)``. An action that surely leaves the
+        state as it is (without a horizon) is left out: it reaches no goal and saves no cost,
+        but kept it would hold the state's optimistic values up by itself, P backing up to P
+        and, when it is free, C to C (a trap of one state that only the trap elimination would
+        catch, and then with a C no policy pays)."""
         state, left = self.states[i], self.lefts[i]
         task = self.task
         ids = self.ids
@@ -128,6 +132,8 @@ class SearchGraph:
                 nxt = (state & ~o.delete) | o.add
                 successors[nxt] = successors.get(nxt, 0.0) + o.probability
                 cost += o.probability * o.cost
+            if not timed and len(successors) == 1 and state in successors:
+                continue  # it surely leaves the state as it is: no policy needs it (see above)
             succ = []
             for nxt, p in successors.items():
                 key = (nxt, child_left) if timed else nxt

@@ -69,10 +69,7 @@ class Traps:
         policy = {m: g.best[m] for m in surely}
         if len(policy) == len(group):
             return policy
-        valued = [(g.q(g.transitions[m][k]), m, k) for m, k in exits]
-        top = max(q[0] for q, _, _ in valued)
-        # The best P (within TIE), then the lowest cost.
-        _, member, index = min((q[1], m, k) for q, m, k in valued if q[0] >= top - TIE)
+        member, index = self.best_exit(group)
         policy.setdefault(member, index)
         grown = True
         while grown and len(policy) < len(group):
@@ -87,13 +84,27 @@ class Traps:
                         break
         return policy
 
-    def best_exit_successors(self, group: frozenset[int]) -> list[int]:
+    def best_exit(self, group: frozenset[int]) -> tuple[int, int] | None:
+        """The transition the set is left by, ``(member, index)``: the best P (within TIE), then
+        the lowest cost; ``None`` without an exit."""
         exits = self.exits[group]
         if not exits:
-            return []
+            return None
         g = self.graph
-        member, index = max(exits, key=lambda e: g.q(g.transitions[e[0]][e[1]])[0])
-        return [child for _, child in g.transitions[member][index][1]]
+        valued = [(g.q(g.transitions[m][k]), m, k) for m, k in exits]
+        top = max(q[0] for q, _, _ in valued)
+        _, member, index = min((q[1], m, k) for q, m, k in valued if q[0] >= top - TIE)
+        return member, index
+
+    def best_exit_successors(self, group: frozenset[int]) -> list[int]:
+        """The successors of :meth:`best_exit`, which the leaving policy takes: a pass must back
+        up what lies beyond it (an exit picked by P alone, another on a tie, would leave the
+        taken one's successors unexpanded, their optimistic estimates standing)."""
+        best = self.best_exit(group)
+        if best is None:
+            return []
+        member, index = best
+        return [child for _, child in self.graph.transitions[member][index][1]]
 
     def eliminate(self, root: int) -> bool:
         """Collapse closed, goal-free SCCs of the greedy graph from ``root``; True when one was new."""
