@@ -117,6 +117,17 @@ EQUIVALENT: dict[str, str] = {
     "coordinator/plan_eval.py:109:48:const": "the thinned frontier sorted by probability, not "
                                              "cost: on an undominated frontier both rise "
                                              "together",
+    "common/conditions.py:70:4:return-none": "is_true answering None: it only shortens a "
+                                             "condition that always holds, kept as it is",
+    "coordinator/ssp/lao.py:151:15:compare0": "the clock check at >= for >: equal readings only",
+    "coordinator/ssp/lao.py:184:19:boolop": "every node backed up by _backup once a set is "
+                                            "collapsed: the same backup as the inline one for "
+                                            "a node outside every set",
+    "coordinator/policy_dag.py:169:49:unary": "a leaving node's reach added, not taken off, in "
+                                              "the leaf sums: a node that leaves a kind is "
+                                              "never a leaf (leaves never change kind)",
+    "workers/replay.py:234:63:const": "the platform's link for the arm's in a platform hit: "
+                                      "the platform's label has no link",
     "common/conditions.py:58:15:const": "a disjunction's atom mask with atom 0 added: the "
                                         "outcome cache is keyed on one atom more, the "
                                         "outcomes are the same",

@@ -397,3 +397,32 @@ def test_an_ended_solve_leaves_no_planner_thread_behind():
     while planners() - before and time.monotonic() < deadline:
         time.sleep(0.01)
     assert not planners() - before
+
+
+def test_a_focus_keeps_the_jobs_below_its_nodes():
+    """COINS after its first answer: every frontier node is below the root, so a focus on the
+    root leaves the demand as it is; a focus on one frontier node leaves that node alone."""
+    import math
+
+    dispatcher = FakeDispatcher(workers_count=1, hold=lambda job: bool(job.steps))
+    scheduler, problem = submit(COINS, dispatcher)
+    state = problem.state
+    for _ in range(2000):
+        scheduler.advance()
+        if state.refining and state.leases:
+            break
+        scheduler.wait(0.005)
+    dispatcher.hold = False
+    for _ in range(2000):  # the first answer merged: its outcomes are frontier nodes
+        scheduler.wait(0.005)
+        scheduler.advance()
+        if state.demand(100) >= 2:
+            break
+    dispatcher.hold = True
+    everything = state.demand(100)
+    assert everything >= 2
+    state.focus, state.focus_expires = frozenset({state.dag.root.id}), math.inf
+    assert state.demand(100) == everything
+    one = min(n.id for n in state.dag.frontier() if n.lease is None)
+    state.focus = frozenset({one})
+    assert state.demand(100) == 1

@@ -45,6 +45,7 @@ def test_both_workers_join_and_say_who_they_are(cluster):
     assert cluster.join_s < 10.0
     infos = _until_hellos(cluster, 2)
     assert sorted(i.pid for i in infos) == sorted(cluster.workers.pids)
+    assert cluster.pool.worker_count() == 2
     for info in infos:
         assert info.state == "idle" and info.protocol == PROTOCOL_VERSION
         assert "pick_place" in info.refiners

@@ -256,10 +256,27 @@ def test_events_waits_its_timeout_out_when_nothing_happens(cluster):
             break
     else:
         pytest.fail("events kept coming with no job out")
-    # And no wait at all when asked for none (an upper bound far above any scheduling delay).
+    # And no wait at all when asked for none, nor once woken (from any thread): upper bounds
+    # far above any scheduling delay.
     started = time.monotonic()
     pool.events(0.0)
     assert time.monotonic() - started < 0.5
+    pool.wake()
+    started = time.monotonic()
+    pool.events(5.0)
+    assert time.monotonic() - started < 0.5
+
+
+def test_a_closed_pool_refuses_to_be_used(cluster):
+    from coordinator.worker_pool import WorkerPool
+
+    late = WorkerPool(cluster.session)
+    late.close()
+    late.close()  # idempotent
+    with pytest.raises(RuntimeError, match="closed"):
+        late.submit(example_job("after-close"))
+    with pytest.raises(RuntimeError, match="closed"):
+        late.events(0.0)
 
 
 def test_a_worker_speaking_another_protocol_is_never_given_a_job(cluster, impostor, caplog):

@@ -175,3 +175,35 @@ def test_what_rides_on_the_held_object_moves_with_it():
             assert got[1] == pytest.approx(want[1], abs=1e-6)
     finally:
         world.close()
+
+
+@pytest.mark.parametrize("make", [lambda: pick_place_scene().scene, lambda: mobile_table(0)],
+                         ids=["fixed-arm", "mobile-base"])
+def test_first_only_stops_at_the_first_penetration_and_returns_it(make):
+    """At random configurations, ``first_only`` gives exactly the first of the full list, for
+    every kind of penetration (robot and body, two links, the platform)."""
+    world = load_replay_world(make())
+    rng = random.Random(13)
+    seen = 0
+    try:
+        for _ in range(200):
+            world.set_config([rng.uniform(lo, hi) for lo, hi in world.joint_limits])
+            every = world.penetrations(None)
+            first = world.penetrations(None, first_only=True)
+            assert first == every[:1]
+            seen += bool(every)
+    finally:
+        world.close()
+    assert seen > 20
+
+
+def test_a_mobile_arm_at_home_rests_on_its_platform_without_a_collision():
+    """The arm's root link sits on the platform it rides (their pair is not checked); at home
+    nothing else touches: no penetration at all."""
+    scene = mobile_table(0)
+    world = load_replay_world(scene)
+    try:
+        world.set_config(scene.robot.vector_from_config(scene.robot.home_config()))
+        assert world.penetrations(None) == []
+    finally:
+        world.close()

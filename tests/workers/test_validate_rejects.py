@@ -423,3 +423,13 @@ def test_a_node_after_a_child_that_two_outcomes_share_is_checked():
     assert not report.valid and len(report.errors) == 1, report.errors
     assert report.errors[0].startswith("path n0 -crushed-> n3: node n3, edge (look): outcome "
                                        "probabilities [0.5] sum to 0.5"), report.errors
+
+
+def test_a_root_without_a_concrete_state_is_rejected():
+    """Nothing can be replayed from it: the report says so (and that its refined edge has no
+    start), whatever else the file holds."""
+    data = turn_policy([HOME, turned(0.4)])
+    node(data, 0)["state"] = None
+    report = _validate(data)
+    assert not report.valid
+    assert "path n0: node n0: the root has no concrete state" in report.errors
