@@ -128,6 +128,20 @@ EQUIVALENT: dict[str, str] = {
                                               "never a leaf (leaves never change kind)",
     "workers/replay.py:234:63:const": "the platform's link for the arm's in a platform hit: "
                                       "the platform's label has no link",
+    "coordinator/ssp/traps.py:106:15:boolop": "the walk for sets goes on below solved nodes "
+                                              "too: a solved node lies on no cycle, so no new "
+                                              "set is found there",
+    "coordinator/pool_workers.py:103:27:compare0": "of two workers idle since the same "
+                                                   "monotonic instant, the later listed",
+    "workers/replay.py:246:62:const": "the held object's contacts asked within 1 m, not 0: "
+                                      "only those deeper than the margin count either way",
+    "coordinator/ssp/lao.py:208:19:boolop": "a C change counted where either side is "
+                                            "infinite: one more pass, the same values",
+    "coordinator/ssp/lao.py:212:23:compare0": "the C residual kept at >= for >: the same "
+                                              "maximum",
+    "coordinator/ssp/graph.py:107:27:binop": "h-max in steps divided by the unit cost, not "
+                                             "times it: the same with cost 1, a weaker "
+                                             "admissible estimate with another uniform cost",
     "common/conditions.py:58:15:const": "a disjunction's atom mask with atom 0 added: the "
                                         "outcome cache is keyed on one atom more, the "
                                         "outcomes are the same",

@@ -168,3 +168,62 @@ def test_outcomes_with_the_same_change_merge_with_their_mean_cost(write_pddl):
     assert outcomes == {frozenset({"(a)"}): (pytest.approx(0.75), pytest.approx(8 / 3)),
                         frozenset({"(b)"}): (pytest.approx(0.25), pytest.approx(8.0))}
     assert task.transition(action, task.init).cost == pytest.approx(4.0)
+
+
+def test_two_branches_with_one_change_merge_too(write_pddl):
+    """As above with two branches only (0.5 at cost 2, 0.5 at cost 4, both adding (a)): one
+    outcome of probability 1 and cost 3."""
+    text = COSTED_FORMS.replace(
+        """(probabilistic 0.5 (and (a) (increase (total-cost) 2))
+                   0.25 (and (a) (increase (total-cost) 4))
+                   0.25 (and (b) (increase (total-cost) 8)))""",
+        """(probabilistic 0.5 (and (a) (increase (total-cost) 2))
+                   0.5 (and (a) (increase (total-cost) 4)))""")
+    task = ground(load([write_pddl("costs2.pddl", text)]))
+    (action,) = [a.index for a in task.actions if a.schema == "act"]
+    (outcome,) = task.outcomes(action, task.init)
+    assert (outcome.probability, outcome.cost) == (pytest.approx(1.0), pytest.approx(3.0))
+
+
+FORALL = """
+(define (domain every)
+  (:requirements :typing :universal-preconditions)
+  (:types thing)
+  (:predicates (p ?x - thing) (done))
+  (:action mark :parameters (?x - thing) :effect (p ?x))
+  (:action finish :parameters () :precondition (forall (?x - thing) (p ?x)) :effect (done)))
+(define (problem every-1) (:domain every) (:objects x1 x2 x3 - thing) (:init) (:goal (done)))
+"""
+
+
+def test_a_universal_precondition_needs_every_object(write_pddl):
+    """finish needs (p x) for x1, x2 and x3: applicable with all three, not with two."""
+    task = ground(load([write_pddl("every.pddl", FORALL)]))
+    (finish,) = [a.index for a in task.actions if a.schema == "finish"]
+    assert finish in task.applicable(task.state_from_atoms(["(p x1)", "(p x2)", "(p x3)"]))
+    for two in (["(p x1)", "(p x2)"], ["(p x2)", "(p x3)"], ["(p x1)", "(p x3)"]):
+        assert finish not in task.applicable(task.state_from_atoms(two))
+
+
+FORALL_MIXED = """
+(define (domain every)
+  (:requirements :typing :universal-preconditions :disjunctive-preconditions)
+  (:types thing)
+  (:predicates (p ?x - thing) (q ?x - thing) (r ?x - thing) (done))
+  (:action mark :parameters (?x - thing) :effect (and (p ?x) (q ?x) (r ?x)))
+  (:action finish :parameters ()
+    :precondition (forall (?x - thing) (and (p ?x) (or (q ?x) (r ?x)))) :effect (done)))
+(define (problem every-1) (:domain every) (:objects x1 x2 x3 - thing) (:init) (:goal (done)))
+"""
+
+
+def test_a_universal_precondition_of_atoms_and_disjunctions_needs_both_for_every_object(
+        write_pddl):
+    """finish needs, for each of x1..x3, (p x) and one of (q x), (r x): not without the p
+    atoms, not without one disjunction."""
+    task = ground(load([write_pddl("every2.pddl", FORALL_MIXED)]))
+    (finish,) = [a.index for a in task.actions if a.schema == "finish"]
+    every = ["(p x1)", "(p x2)", "(p x3)", "(q x1)", "(r x2)", "(q x3)"]
+    assert finish in task.applicable(task.state_from_atoms(every))
+    assert finish not in task.applicable(task.state_from_atoms(every[3:]))  # no p
+    assert finish not in task.applicable(task.state_from_atoms(every[:5]))  # x3 has neither

@@ -83,7 +83,7 @@ def test_a_bolted_arm_base_may_rest_in_its_mount_but_no_other_link_may():
 
 @pytest.mark.parametrize("make, held_name", [
     (lambda: pick_place_scene().scene, "can1"),
-    (lambda: mobile_table(0), None),
+    (lambda: mobile_table(0), "box00"),
 ], ids=["fixed-arm", "mobile-base"])
 def test_each_penetration_names_the_parts_that_meet_and_how_deep(make, held_name):
     """Every penetration reported at random configurations (holding an object at every other
