@@ -66,10 +66,10 @@ EQUIVALENT: dict[str, str] = {
     "coordinator/ssp/graph.py:98:31:const": "1 step, not 0, for a state the zero heuristic finds "
                                             "open: steps only count against steps left, and a "
                                             "node with none left is terminal before",
-    "coordinator/ssp/traps.py:54:24:compare0": "one more sweep of the leaving policy once "
+    "coordinator/ssp/traps.py:75:24:compare0": "one more sweep of the leaving policy once "
                                                "every member has an action: it finds none "
                                                "to give",
-    "coordinator/ssp/traps.py:131:55:const": "best -2, not -1, for a dead trap's members: every "
+    "coordinator/ssp/traps.py:166:55:const": "best -2, not -1, for a dead trap's members: every "
                                              "reader tests best < 0",
     # The coordinator, the pool and the replay world, as of 2026-12-24.
     "coordinator/worker_pool.py:89:17:const": "BUSY_BACKOFF_S 1 -> 2 s: a period no test may pin "
@@ -79,17 +79,17 @@ EQUIVALENT: dict[str, str] = {
     "coordinator/merge.py:98:12:break": "continue for break once the path leaves the DAG: "
                                         "current stays None, so every later step takes the "
                                         "same branch",
-    "coordinator/solve_state.py:190:11:compare0": "coverage > target - tol for >=: differs "
+    "coordinator/solve_state.py:189:11:compare0": "coverage > target - tol for >=: differs "
                                                   "only at that exact float",
-    "coordinator/solve_state.py:313:12:return-none": "demand returns None, not 0, when not "
+    "coordinator/solve_state.py:312:12:return-none": "demand returns None, not 0, when not "
                                                      "refining: its one caller reads it with "
                                                      "`or 0`",
-    "coordinator/solve_state.py:325:11:boolop": "and for or in jobs' early return: the loop "
+    "coordinator/solve_state.py:324:11:boolop": "and for or in jobs' early return: the loop "
                                                 "below tests refining and capacity again; "
                                                 "only the ranking work is saved",
-    "coordinator/solve_state.py:336:33:compare0": "an exploration step when random() equals "
+    "coordinator/solve_state.py:335:33:compare0": "an exploration step when random() equals "
                                                   "its chance exactly (1 in 2**53 per try)",
-    "coordinator/solve_state.py:378:36:const": "job seeds drawn below 3**31, not 2**31: a seed "
+    "coordinator/solve_state.py:377:36:const": "job seeds drawn below 3**31, not 2**31: a seed "
                                                "is any int",
     "workers/replay.py:233:34:compare0": "a platform contact at exactly -margin counted: "
                                          "differs only at that float",
@@ -128,7 +128,7 @@ EQUIVALENT: dict[str, str] = {
                                               "never a leaf (leaves never change kind)",
     "workers/replay.py:234:63:const": "the platform's link for the arm's in a platform hit: "
                                       "the platform's label has no link",
-    "coordinator/ssp/traps.py:106:15:boolop": "the walk for sets goes on below solved nodes "
+    "coordinator/ssp/traps.py:117:15:boolop": "the walk for sets goes on below solved nodes "
                                               "too: a solved node lies on no cycle, so no new "
                                               "set is found there",
     "coordinator/pool_workers.py:103:27:compare0": "of two workers idle since the same "

@@ -11,6 +11,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
 
 from mutation_ops import apply, mutants  # noqa: E402
 
+ROOT = Path(__file__).resolve().parent.parent
+
 SOURCE = '''
 from dataclasses import dataclass
 
@@ -84,3 +86,17 @@ def test_a_mutants_covering_tests_run_alone_by_node_id(tmp_path):
     assert outcome == "survived", last
     outcome, _, _ = mutation._pytest(tmp_path, ["tests/test_two.py"], 60)
     assert outcome == "killed"
+
+
+def test_every_equivalent_names_a_mutant_of_the_code_as_it_is():
+    """An id in EQUIVALENT is ``module:line:col:kind``: once the code moves it may name no
+    mutant, or another one. Each must name a mutant of the module now (move the entry with the
+    code, or drop it with the code)."""
+    from mutation_cases import EQUIVALENT
+
+    ids: dict[str, set[str]] = {}
+    for key in EQUIVALENT:
+        module = key.rsplit(":", 3)[0]
+        if module not in ids:
+            ids[module] = {m.id for m in mutants(module, (ROOT / module).read_text())}
+    assert [k for k in EQUIVALENT if k not in ids[k.rsplit(":", 3)[0]]] == []
