@@ -32,6 +32,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict
@@ -240,11 +241,19 @@ def _load(resume: bool) -> dict:
     return {"mutants": {}, "named": {}, "baseline": {}}
 
 
-def _save(data: dict) -> None:
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    tmp = RESULTS.with_suffix(".tmp")
-    tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
-    tmp.replace(RESULTS)
+_SAVING = threading.Lock()
+"""Held while the results change and are written: ``--jobs`` runs finish mutants at once."""
+
+
+def _save(data: dict, key: str | None = None, record: dict | None = None) -> None:
+    """Write the results (with ``data["mutants"][key] = record`` first, under the lock)."""
+    with _SAVING:
+        if key is not None:
+            data["mutants"][key] = record
+        RESULTS.parent.mkdir(parents=True, exist_ok=True)
+        tmp = RESULTS.with_suffix(".tmp")
+        tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
+        tmp.replace(RESULTS)
 
 
 def _selected(modules: list[str], sample: int | None, seed: int) -> list[Mutant]:
@@ -421,11 +430,9 @@ def _run(args: argparse.Namespace, data: dict, copies: list[Path]) -> None:
                 seconds += more
         finally:
             free.append(copy)
-        data["mutants"][mutant.id] = {**asdict(mutant), "id": mutant.id, "outcome": outcome,
-                                      "seconds": round(seconds, 1), "last": last,
-                                      "selected": len(selected),
-                                      "digest": digests[mutant.module]}
-        _save(data)
+        _save(data, mutant.id, {**asdict(mutant), "id": mutant.id, "outcome": outcome,
+                                "seconds": round(seconds, 1), "last": last,
+                                "selected": len(selected), "digest": digests[mutant.module]})
         print(f"{mutant.id} {mutant.detail}: {outcome} ({seconds:.0f} s)", flush=True)
 
     with ThreadPoolExecutor(max_workers=len(copies)) as pool:

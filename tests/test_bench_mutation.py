@@ -100,3 +100,19 @@ def test_every_equivalent_names_a_mutant_of_the_code_as_it_is():
         if module not in ids:
             ids[module] = {m.id for m in mutants(module, (ROOT / module).read_text())}
     assert [k for k in EQUIVALENT if k not in ids[k.rsplit(":", 3)[0]]] == []
+
+
+def test_results_saved_from_many_threads_at_once_all_land(tmp_path, monkeypatch):
+    """``--jobs`` runs finish mutants at once: every record is in the file, and no save
+    trips over another's temporary file."""
+    import json
+    from concurrent.futures import ThreadPoolExecutor
+
+    import mutation
+
+    monkeypatch.setattr(mutation, "RESULTS", tmp_path / "results" / "mutation.json")
+    data = {"mutants": {}, "named": {}, "baseline": {}}
+    with ThreadPoolExecutor(max_workers=8) as pool:
+        list(pool.map(lambda i: mutation._save(data, f"m{i}", {"i": i}), range(200)))
+    assert json.loads(mutation.RESULTS.read_text())["mutants"] == {
+        f"m{i}": {"i": i} for i in range(200)}
