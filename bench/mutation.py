@@ -51,7 +51,9 @@ COORDINATOR = ["tests/coordinator/test_plan_eval.py", "tests/coordinator/test_po
 SSP = ["tests/test_ssp_solver.py", "tests/test_ssp_cli_cases.py", "tests/test_ssp_graph.py"]
 VALIDATE = ["tests/workers/test_validate_rejects.py", "tests/workers/test_validate.py",
             "tests/workers/test_replay_world.py", "tests/test_cli_validate.py",
-            "tests/workers/test_validate_render.py"]
+            "tests/workers/test_validate_render.py",
+            "tests/domains/test_keva.py::test_a_plank_placed_without_support_fails_the_stability_"
+            "check"]
 POOL = ["tests/transport/test_worker_pool_cases.py", "tests/transport/test_worker_pool.py",
         "tests/transport/test_faults.py"]
 GROUNDING = ["tests/test_effects.py", "tests/test_grounding_oracle.py",
@@ -185,7 +187,7 @@ def _covering_tests(copy: Path, modules: list[str], timeout: float) -> dict[str,
         packages = sorted({m.split("/")[0] for m in members})
         cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-o", "addopts=",
                *[f"--cov={p}" for p in packages], "--cov-context=test", "--cov-report=",
-               *[t for t in tests if (copy / t).exists()]]
+               *[t for t in tests if (copy / t.split("::", 1)[0]).exists()]]
         env = {**os.environ, "CI": "true", "COVERAGE_FILE": str(data_file)}
         done = _run_group(cmd, copy, env, timeout)
         if done.returncode != 0:
@@ -207,7 +209,7 @@ def _covering_tests(copy: Path, modules: list[str], timeout: float) -> dict[str,
 
 def _coverage_key(module: str) -> str:
     """What a module's coverage map depends on: the module and every test file that runs it."""
-    files = sorted({module, *_tests(module)})
+    files = sorted({module, *(t.split("::", 1)[0] for t in _tests(module))})
     return hashlib.sha256("".join(f"{f}:{_digest(ROOT / f)}" for f in files
                                   if (ROOT / f).exists()).encode()).hexdigest()[:16]
 

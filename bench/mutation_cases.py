@@ -142,6 +142,17 @@ EQUIVALENT: dict[str, str] = {
     "coordinator/ssp/graph.py:107:27:binop": "h-max in steps divided by the unit cost, not "
                                              "times it: the same with cost 1, a weaker "
                                              "admissible estimate with another uniform cost",
+    "coordinator/worker_pool.py:359:37:unary": "a never-seen worker's leaving time 1.0, not "
+                                               "-1.0: both are before any roll call's "
+                                               "monotonic time",
+    "coordinator/ssp/heuristics.py:135:19:const": "h-max 1, not 0, at a goal state: a goal "
+                                                  "node is terminal at (1, 0) before any "
+                                                  "estimate is asked",
+    "coordinator/plan_eval.py:176:77:const": "the largest frontier 1, not 0, before anything "
+                                             "is evaluated: only benchmarks ask, afterwards",
+    "workers/replay.py:299:15:binop": "the box around no boxes: every robot and body of the "
+                                      "scenes has a link with geometry, so it is never asked",
+    "workers/replay.py:299:8:return-none": "as 299:15",
     "common/conditions.py:58:15:const": "a disjunction's atom mask with atom 0 added: the "
                                         "outcome cache is keyed on one atom more, the "
                                         "outcomes are the same",

@@ -146,8 +146,10 @@ def test_a_plank_placed_without_support_fails_the_stability_check(tmp_path):
     assert run.returncode == 0, run.stderr
     check = stamp("validate", "--json", str(out))
     assert check.returncode == 1
-    errors = json.loads(check.stdout)["errors"]
+    report = json.loads(check.stdout)
+    errors = report["errors"]
     assert errors and all("plank02 moves" in e and "does not stand" in e for e in errors), errors
+    assert report["covered_probability"] == 0.0  # the one path goes through the edge refused
     moved = [float(e.split("plank02 moves ")[1].split(" mm")[0]) for e in errors]
     assert all(15.0 < m < 25.0 for m in moved), moved  # it falls its 2 cm onto plank01
     resting = _structure_file(tmp_path, [{"xyz": [0, 0, h], "rpy_deg": [0, 0, 0]},

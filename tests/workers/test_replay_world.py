@@ -180,16 +180,24 @@ def test_what_rides_on_the_held_object_moves_with_it():
 @pytest.mark.parametrize("make", [lambda: pick_place_scene().scene, lambda: mobile_table(0)],
                          ids=["fixed-arm", "mobile-base"])
 def test_first_only_stops_at_the_first_penetration_and_returns_it(make):
-    """At random configurations, ``first_only`` gives exactly the first of the full list, for
-    every kind of penetration (robot and body, two links, the platform)."""
-    world = load_replay_world(make())
+    """At random configurations, holding an object at every other one, ``first_only`` gives
+    exactly the first of the full list, for every kind of penetration (robot and body, two
+    links, the platform, the held object)."""
+    scene = make()
+    world = load_replay_world(scene)
     rng = random.Random(13)
+    name = next(b.name for b in scene.bodies if b.movable)
     seen = 0
     try:
-        for _ in range(200):
+        for k in range(200):
             world.set_config([rng.uniform(lo, hi) for lo, hi in world.joint_limits])
-            every = world.penetrations(None)
-            first = world.penetrations(None, first_only=True)
+            held = HeldObject(name, Pose((0.0, 0.0, 0.1))) if k % 2 else None
+            if held is not None:
+                world.carry(held)
+            else:
+                world.place(name, scene.body(name).pose)
+            every = world.penetrations(held)
+            first = world.penetrations(held, first_only=True)
             assert first == every[:1]
             seen += bool(every)
     finally:
@@ -207,3 +215,18 @@ def test_a_mobile_arm_at_home_rests_on_its_platform_without_a_collision():
         assert world.penetrations(None) == []
     finally:
         world.close()
+
+
+def test_a_body_penetrates_what_it_is_put_into_and_nothing_else():
+    """can2 at its scene pose touches nothing; put where can1 stands, it penetrates can1 (and
+    only can1)."""
+    scene = pick_place_scene().scene
+    world = load_replay_world(scene)
+    try:
+        world.set_config(scene.robot.vector_from_config(scene.robot.home_config()))
+        assert world.body_penetrations("can2") == []
+        world.place("can2", scene.body("can1").pose)
+        hits = world.body_penetrations("can2")
+    finally:
+        world.close()
+    assert [(h.a, h.b) for h in hits] == [("can2", "can1")] and hits[0].depth > world.margin
