@@ -123,7 +123,7 @@ EQUIVALENT: dict[str, str] = {
     "coordinator/ssp/lao.py:184:19:boolop": "every node backed up by _backup once a set is "
                                             "collapsed: the same backup as the inline one for "
                                             "a node outside every set",
-    "coordinator/policy_dag.py:169:49:unary": "a leaving node's reach added, not taken off, in "
+    "coordinator/policy_dag.py:168:49:unary": "a leaving node's reach added, not taken off, in "
                                               "the leaf sums: a node that leaves a kind is "
                                               "never a leaf (leaves never change kind)",
     "workers/replay.py:234:63:const": "the platform's link for the arm's in a platform hit: "
@@ -153,6 +153,24 @@ EQUIVALENT: dict[str, str] = {
     "workers/replay.py:299:15:binop": "the box around no boxes: every robot and body of the "
                                       "scenes has a link with geometry, so it is never asked",
     "workers/replay.py:299:8:return-none": "as 299:15",
+    "common/effects.py:119:11:const": "a conjunction's condition mask with atom 0 added: the "
+                                      "outcome cache is keyed on one atom more",
+    "coordinator/plan_eval.py:199:11:compare0": "a random path drawn from a node of P exactly "
+                                                "0: it finds no live outcome and is empty too",
+    "coordinator/scheduler.py:349:12:break": "fair_share goes on after no problem wants more: "
+                                             "nothing changes in the later rounds",
+    "coordinator/ssp/traps.py:177:14:const": "Tarjan's counter from 1, not 0: only the order "
+                                             "of the indices matters",
+    "coordinator/solve_state.py:266:37:const": "publish's default worker count: every caller "
+                                               "passes one",
+    "coordinator/solve_state.py:368:8:binop": "job numbers counting down: they only need to "
+                                              "differ",
+    "coordinator/solve_state.py:450:34:compare0": "a replan of P exactly 0 left a frontier "
+                                                  "node: such a plan has no action at the node "
+                                                  "(the solver stops at dead ends), so the "
+                                                  "node is classified a dead end anyway",
+    "coordinator/solve_state.py:536:8:return-none": "no nodes to avoid as None, not (): the "
+                                                    "pool reads it as a truth value first",
     "common/conditions.py:58:15:const": "a disjunction's atom mask with atom 0 added: the "
                                         "outcome cache is keyed on one atom more, the "
                                         "outcomes are the same",

@@ -66,7 +66,6 @@ class DagNode:
     kind: NodeKind
     action: int | None = None
     edge: RefinedEdge | None = None
-    parents: list[tuple[DagNode, float]] = field(default_factory=list)
     lease: str | None = None
     failures: int = 0
     attempts: int = 0
@@ -223,7 +222,6 @@ class PolicyDag:
                                   node.plan_id, kind, action)
             else:
                 self.merges += 1
-            child.parents.append((node, outcome.probability))
             children.append(child)
         node.edge = RefinedEdge(concretization, tuple(zip(outcomes, children)), job_id)
         self.set_kind(node, "refined")

@@ -321,6 +321,7 @@ def test_a_solve_whose_every_route_fails_ends_infeasible():
     solve, snaps = run(ROUTES, dispatcher, time_limit=20.0)
     assert solve.status == "infeasible" and snaps[-1].coverage == 0.0
     assert solve.stats.jobs_failed >= 2
+    assert solve.dag.root.kind == "dead_end"  # the last replan's plan reaches nothing
 
 
 class Crashing(FakeDispatcher):
@@ -364,9 +365,11 @@ def test_jobs_hands_out_at_most_the_capacity_asked_for():
         scheduler.wait(0.005)
         scheduler.advance()
     assert problem.state.demand(8) >= 2
+    before = problem.state.demand(100)
     jobs = problem.state.jobs(1)
-    assert len(jobs) == 1
-    problem.state.release(jobs[0])
+    assert len(jobs) == 1 and problem.state.demand(100) == before - 1
+    problem.state.release(jobs[0])  # never sent: its node can be handed out again
+    assert problem.state.demand(100) == before and jobs[0].job_id not in problem.state.leases
 
 
 def test_a_root_solve_of_thousands_of_states_gets_the_solves_time_limit():

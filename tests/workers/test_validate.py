@@ -122,6 +122,18 @@ def test_a_grasp_that_does_not_meet_the_object(refined):
     assert any("grasps can1 50.0 mm" in e for e in report.errors)
 
 
+def test_goal_leaf_that_lacks_a_goal_atom_covers_nothing(refined):
+    """The goal atoms alone are wrong (the condition still holds): the leaf is refused, and
+    with it the probability it would cover."""
+    data, _, _ = refined
+    tampered = copy.deepcopy(data)
+    tampered["goal"]["atoms"].append("(at can2 pose_bin)")
+    report = _validate(tampered)
+    assert not report.valid and report.covered_probability == 0.0
+    assert [e.split(": ", 2)[2] for e in report.errors] == [
+        "goal leaf lacks the goal atoms ['(at can2 pose_bin)']"]
+
+
 def test_goal_leaf_that_does_not_satisfy_the_goal(refined):
     data, _, _ = refined
     tampered = copy.deepcopy(data)

@@ -431,5 +431,5 @@ def test_a_root_without_a_concrete_state_is_rejected():
     data = turn_policy([HOME, turned(0.4)])
     node(data, 0)["state"] = None
     report = _validate(data)
-    assert not report.valid
+    assert not report.valid and report.covered_probability == 0.0
     assert "path n0: node n0: the root has no concrete state" in report.errors
