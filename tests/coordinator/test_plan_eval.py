@@ -183,3 +183,15 @@ def test_a_random_path_never_follows_an_outcome_that_cannot_reach_the_goal():
     drawn = [[s.outcome for s in ev.random_path(m.init, None, 64, random.Random(seed))]
              for seed in range(20)]
     assert drawn == [["o1", "o0"]] * 20
+
+
+@pytest.mark.parametrize("steps_left, depth_left", [(None, 2), (2, 64)],
+                         ids=["depth", "steps"])
+def test_a_random_path_keeps_to_the_depth_and_the_steps_left(steps_left, depth_left):
+    """SPLIT within 2 levels or 2 steps: only the short branch (o1, then the goal) fits, so
+    every path drawn is that one."""
+    ev, m = evaluator(SPLIT, SUM)
+    drawn = {tuple(s.outcome for s in ev.random_path(m.init, steps_left, depth_left,
+                                                     random.Random(seed)))
+             for seed in range(20)}
+    assert drawn == {("o1", "o0")}
