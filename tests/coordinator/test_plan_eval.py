@@ -185,11 +185,11 @@ def test_a_random_path_never_follows_an_outcome_that_cannot_reach_the_goal():
     assert drawn == [["o1", "o0"]] * 20
 
 
-@pytest.mark.parametrize("steps_left, depth_left", [(None, 2), (2, 64)],
-                         ids=["depth", "steps"])
+@pytest.mark.parametrize("steps_left, depth_left", [(None, 2), (None, 4), (2, 64), (4, 64)],
+                         ids=["depth-2", "depth-4", "steps-2", "steps-4"])
 def test_a_random_path_keeps_to_the_depth_and_the_steps_left(steps_left, depth_left):
-    """SPLIT within 2 levels or 2 steps: only the short branch (o1, then the goal) fits, so
-    every path drawn is that one."""
+    """SPLIT within 2 or 4 levels or steps: only the short branch (o1, then the goal: 2
+    actions) fits, the long one needs 5, so every path drawn is the short one."""
     ev, m = evaluator(SPLIT, SUM)
     drawn = {tuple(s.outcome for s in ev.random_path(m.init, steps_left, depth_left,
                                                      random.Random(seed)))
