@@ -213,16 +213,16 @@ def test_answers_for_jobs_the_scheduler_did_not_send_are_dropped_not_merged():
     assert first.job_id.startswith(f"{scheduler.token}/{problem.id}/")
     before = (scheduler.dropped, problem.state.stats.refined_actions)
     assert scheduler.foreign == 0
-    # The same answer again, as another scheduler's job (another token) and as a late one.
+    # The same answer again, as another scheduler's job (another token) and twice as a late one.
     from dataclasses import replace
 
     foreign = replace(first, job_id=first.job_id.replace(scheduler.token, "other", 1))
-    for job in (foreign, first):
+    for job in (foreign, first, first):
         dispatcher.inject.append(JobDone("w0", fake_refine(job, lambda a, n: None, {})))
     scheduler.wait()
     scheduler.advance()
-    assert scheduler.dropped == before[0] + 2
-    assert scheduler.foreign == 1  # the other scheduler's; the late one was ours
+    assert scheduler.dropped == before[0] + 3
+    assert scheduler.foreign == 1  # the other scheduler's; the two late ones were ours
     assert problem.state.stats.refined_actions == before[1]
 
 
