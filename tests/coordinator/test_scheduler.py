@@ -70,9 +70,16 @@ def test_a_problem_in_its_first_path_phase_leaves_the_other_workers_to_the_other
     scheduler = Scheduler(dispatcher)
     chain = scheduler.submit(CHAIN, SolveOptions(time_limit=20.0))
     coins = scheduler.submit(COINS, SolveOptions(time_limit=20.0))
-    # The chain's first job waits until coins refines too, so the two overlap.
-    dispatcher.hold = lambda job: (chain.id in job.job_id and bool(job.steps)
-                                   and coins.state.dag is None)
+    # No refinement is answered until both have refined at once (their root solves run in
+    # threads of their own, in either order), so the two overlap whichever ends first.
+    overlapped = []
+
+    def hold(job) -> bool:
+        if not overlapped and chain.state.refining and coins.state.refining:
+            overlapped.append(True)
+        return bool(job.steps) and not overlapped
+
+    dispatcher.hold = hold
 
     def on_workers(problem) -> int:  # refinement jobs only, not world warm-ups
         return sum(problem.id in job_id and bool(job.steps)
