@@ -8,6 +8,7 @@ import os
 import re
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -113,40 +114,48 @@ def test_domains_lists_both_domains_with_problems():
     assert "cluttered_table" in text.stdout and "--problem cluttered-15" in text.stdout
 
 
-@pytest.mark.slow
-def test_ctrl_c_cancels_prints_the_summary_so_far_writes_the_policy_and_exits_130(tmp_path):
+def _interrupted(arguments: list[str], when: Callable[[str], bool]) -> tuple[int, str, str]:
+    """``stamp solve ARGUMENTS`` sent SIGINT at the first progress line ``when`` accepts (or
+    at the end of its output): exit code, stdout and stderr."""
     import signal
     import time
 
-    from common.policy_file import read_policy
-
-    out = tmp_path / "p.json"
-    # aircraft-8: seconds of refinement, so a path is covered before the last one (on a fast
-    # machine clear-delicate-6 is covered whole within the progress line's second).
     solve = subprocess.Popen(
-        [*STAMP, "solve", "aircraft_inspection", "--problem", "aircraft-8", "--workers", "2",
-         "--time-limit", "120", "--json", "--out", str(out)], stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, text=True, env=ENV,
+        [*STAMP, "solve", *arguments], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True, env=ENV,
         # Ctrl-C as a terminal gives it: a run started in the background of a script (CI's
         # `nohup ... &`) inherits SIGINT ignored, and Python then installs no handler for it.
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
-        # Refinement under way: the progress says a path is covered (stderr, a line each).
         seen = []
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
             line = solve.stderr.readline()
             seen.append(line)
-            if not line or (" paths " in line and not line.split(" paths ")[1].startswith("0/")):
+            if not line or when(line):
                 break
         solve.send_signal(signal.SIGINT)
         stdout, rest = solve.communicate(timeout=60)
-        stderr = "".join(seen) + rest
     finally:
         if solve.poll() is None:  # SIGINT ignored: do not leave it running
             solve.kill()
             solve.communicate()
-    assert solve.returncode == 130, stderr
+    return solve.returncode, stdout, "".join(seen) + rest
+
+
+@pytest.mark.slow
+def test_ctrl_c_cancels_prints_the_summary_so_far_writes_the_policy_and_exits_130(tmp_path):
+    from common.policy_file import read_policy
+
+    out = tmp_path / "p.json"
+    # aircraft-8: seconds of refinement, so a path is covered before the last one (on a fast
+    # machine clear-delicate-6 is covered whole within the progress line's second). SIGINT
+    # once refinement is under way: the progress says a path is covered.
+    code, stdout, stderr = _interrupted(
+        ["aircraft_inspection", "--problem", "aircraft-8", "--workers", "2", "--time-limit",
+         "120", "--json", "--out", str(out)],
+        lambda line: " paths " in line and not line.split(" paths ")[1].startswith("0/"))
+    assert code == 130, stderr
     assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr
     summary = last_json(stdout)
     assert summary["status"] == "cancelled" and summary["coverage"] < 1.0
@@ -159,32 +168,13 @@ def test_ctrl_c_once_the_solve_has_ended_keeps_its_result(tmp_path):
     """SIGINT as soon as the progress shows full coverage (the solve has ended; its workers are
     still stopping): the summary says solved, the policy is written, the exit code is 0, and a
     note says the interrupt came after the end."""
-    import signal
-    import time
-
     from common.policy_file import read_policy
 
     out = tmp_path / "p.json"
-    solve = subprocess.Popen(
-        [*STAMP, "solve", "find_the_can", "--workers", "2", "--time-limit", "120", "--json",
-         "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    try:
-        seen = []
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            line = solve.stderr.readline()
-            seen.append(line)
-            if not line or line.startswith("coverage 1.000 of 1.000"):
-                break
-        solve.send_signal(signal.SIGINT)
-        stdout, rest = solve.communicate(timeout=60)
-        stderr = "".join(seen) + rest
-    finally:
-        if solve.poll() is None:
-            solve.kill()
-            solve.communicate()
-    assert solve.returncode == 0, stderr
+    code, stdout, stderr = _interrupted(
+        ["find_the_can", "--workers", "2", "--time-limit", "120", "--json", "--out", str(out)],
+        lambda line: line.startswith("coverage 1.000 of 1.000"))
+    assert code == 0, stderr
     assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr
     summary = last_json(stdout)
     assert summary["status"] == "solved" and summary["coverage"] == 1.0
