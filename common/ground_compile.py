@@ -30,7 +30,6 @@ class GroundingContext:
     literals: dict[tuple[int, int], c.Literals] = field(default_factory=dict)
 
 
-
 Keyer = Callable[[dict[str, str]], AtomKey]
 
 
@@ -80,7 +79,6 @@ def static_holds(lit: m.Formula, binding: dict[str, str], ctx: GroundingContext)
     return (lit.predicate, tuple(binding.get(a, a) for a in lit.args)) in ctx.static_true
 
 
-
 StaticCheck = tuple[bool, "Keyer | None", tuple[str, ...]]  # (positive, atom maker or None for =, terms)
 
 
@@ -103,7 +101,6 @@ def checks_hold(checks: tuple[StaticCheck, ...], binding: dict[str, str], static
         if holds != positive:
             return False
     return True
-
 
 
 FreeDomains = dict[str, tuple[str, ...]]  # effect-only parameter -> the objects it ranges over

@@ -259,7 +259,6 @@ def _objects_of_type(domain: m.Domain, problem: m.Problem) -> dict[str, tuple[st
     return {t: tuple(dict.fromkeys(names)) for t, names in result.items()}
 
 
-
 def _changed_predicates(effect: m.Effect, out: set[str]) -> None:
     out.update(e.atom.predicate for e in leaf_effects(effect) if not isinstance(e, m.NumericEffect))
 
