@@ -10,7 +10,9 @@ numerical noise (~1e-5 m). What is checked is set by the world's collision filte
 held object vs obstacles and vs robot links other than the gripper's.
 
 The result is exact for the configuration checked, not for the motion between two of them; motion
-validity is checked at a stated resolution in :mod:`workers.motion`.
+validity is checked at a stated resolution in :mod:`workers.motion`. A checker's
+:attr:`~CollisionChecker.certify` proves many states of a motion free at once without PyBullet
+(:mod:`workers.free_space`); motion checks use it for long motions, with the same answers.
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ from dataclasses import dataclass
 import pybullet as p
 
 from common.concrete_state import HeldObject, Pose
+from workers.free_space import FreeSpaceCertificate, certificate
+from workers.motion_edges import CertifyFn
 from workers.world import World, attach, make_config_setter
 
 PENETRATION_MARGIN = 1e-3
@@ -87,6 +91,24 @@ class CollisionChecker:
         self._check = self._make_check(collides=True)
         #: ``is_valid(q) == not checker(q)``: the validity function motion planners take.
         self.is_valid: Callable[[Sequence[float]], bool] = self._make_check(collides=False)
+        self._certificate: list[FreeSpaceCertificate | None] = []
+
+    @property
+    def certificate(self) -> FreeSpaceCertificate | None:
+        """Proofs that states are collision-free for this checker without PyBullet
+        (:mod:`workers.free_space`); ``None`` for a robot or an attachment it cannot model.
+        Built on first use."""
+        if not self._certificate:
+            self._certificate.append(certificate(self.world, self.held, self.carried,
+                                                 self._ignore))
+        return self._certificate[0]
+
+    @property
+    def certify(self) -> CertifyFn | None:
+        """The ``certify`` argument of the motion checks (:mod:`workers.motion_edges`): the
+        certificate's :meth:`~workers.free_space.FreeSpaceCertificate.motion`, or ``None``."""
+        cert = self.certificate
+        return None if cert is None else cert.motion
 
     @staticmethod
     def _make_hold(world: World, held: HeldObject | None,

@@ -59,6 +59,7 @@ from typing import Literal
 from common.straight_motion import wrap_angle
 from workers import ompl_support
 from workers.motion_edges import (
+    CertifyFn,
     Config,
     ValidityFn,
     interpolate,
@@ -152,19 +153,21 @@ class _MaxNormMotionValidator(ob.MotionValidator):
     """
 
     def __init__(self, si, access: _StateAccess, is_valid: ValidityFn,
-                 resolution: Sequence[float], known: set[Config]) -> None:
+                 resolution: Sequence[float], known: set[Config],
+                 certify: CertifyFn | None = None) -> None:
         super().__init__(si)
         self.read = access.read
         self.wrapped = access.wrapped
         self.is_valid = is_valid
         self.resolution = resolution
         self.known = known
+        self.certify = certify
 
     def checkMotion(self, s1, s2, *_):  # noqa: N802 (OMPL's name)
         end = tuple(self.read(s2))
         known = end in self.known
         if not motion_is_valid(self.read(s1), end, self.is_valid, self.resolution, self.wrapped,
-                               end_valid=known):
+                               end_valid=known, certify=self.certify):
             return False
         if not known:
             self.known.add(end)
@@ -269,6 +272,7 @@ def plan_motion(
     cancel: threading.Event | None = None,
     planner_params: Mapping[str, str] | None = None,
     wrapped: Sequence[int] = (),
+    certify: CertifyFn | None = None,
 ) -> MotionResult:
     """Plan a valid path from ``start`` to ``goal`` within ``max_time`` seconds.
 
@@ -281,8 +285,10 @@ def plan_motion(
     control the cheap searches tried before the planner, and ``cheap_resolution`` (default
     ``resolution``) the resolution they check at: a caller that re-checks planned paths at a
     finer resolution gets direct and via paths checked at that one at once (a colliding
-    candidate is still refused after a few checks in bisection order). See the module docstring
-    for the resolution, seed, budget and cancellation contracts.
+    candidate is still refused after a few checks in bisection order). ``certify`` (a checker's
+    :attr:`~workers.collision.CollisionChecker.certify`) spares checks of long motions without
+    changing any answer (:mod:`workers.motion_edges`). See the module docstring for the
+    resolution, seed, budget and cancellation contracts.
     """
     t0 = time.perf_counter()
     deadline = t0 + max_time
@@ -309,7 +315,8 @@ def plan_motion(
         return result("invalid_start")
     if not counter(goal):
         return result("invalid_goal")
-    if try_direct and motion_is_valid(start, goal, counter, cheap, wrapped, end_valid=True):
+    if try_direct and motion_is_valid(start, goal, counter, cheap, wrapped, end_valid=True,
+                                      certify=certify):
         return result("solved", (start, goal), "direct")
 
     def stop() -> bool:
@@ -317,7 +324,7 @@ def plan_motion(
 
     if via_tries > 0:
         via = via_point_path(start, goal, counter, limits, cheap, seed=seed, tries=via_tries,
-                             wrapped=wrapped, stop=stop)
+                             wrapped=wrapped, stop=stop, certify=certify)
         if via is not None:
             return result("solved", via, "via")
 
@@ -338,7 +345,7 @@ def plan_motion(
         return False
 
     si.setStateValidityChecker(state_is_valid)
-    validator = _MaxNormMotionValidator(si, access, counter, res, known)
+    validator = _MaxNormMotionValidator(si, access, counter, res, known, certify)
     si.setMotionValidator(validator)
     si.setup()
     pdef = ob.ProblemDefinition(si)
@@ -374,6 +381,6 @@ def plan_motion(
         refused = {(0, len(waypoints) - 1)} if try_direct else ()
         waypoints = shortcut_path(
             waypoints, counter, res, stop=_stop_simplify(deadline, t1 + simplify_time, cancel),
-            known_invalid=refused)
+            known_invalid=refused, certify=certify)
         t_simp = time.perf_counter() - t1
     return result("solved", waypoints, planner, t_plan, t_simp)

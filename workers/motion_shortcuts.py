@@ -18,7 +18,13 @@ import random
 from collections.abc import Callable, Collection, Sequence
 
 from common.straight_motion import deltas, lerp
-from workers.motion_edges import Config, ValidityFn, motion_is_valid, segments_are_valid
+from workers.motion_edges import (
+    CertifyFn,
+    Config,
+    ValidityFn,
+    motion_is_valid,
+    segments_are_valid,
+)
 
 VIA_TRIES = 50
 """Default number of via points :func:`via_point_path` draws before giving up."""
@@ -50,6 +56,7 @@ def via_point_path(
     start: Config, goal: Config, is_valid: ValidityFn, limits: Sequence[tuple[float, float]],
     resolution: Sequence[float], *, seed: int, tries: int = VIA_TRIES,
     wrapped: Sequence[int] = (), stop: Callable[[], bool] = lambda: False,
+    certify: CertifyFn | None = None,
 ) -> tuple[Config, Config, Config] | None:
     """A valid path ``(start, v, goal)``, or ``None`` after ``tries`` draws (or once ``stop()``).
 
@@ -63,7 +70,8 @@ def via_point_path(
         if stop():
             return None
         v = tuple(_draw(rng, k, mid, limits, wrapped))
-        if is_valid(v) and segments_are_valid((start, v, goal), is_valid, resolution, wrapped):
+        if is_valid(v) and segments_are_valid((start, v, goal), is_valid, resolution, wrapped,
+                                              certify=certify):
             return start, v, goal
     return None
 
@@ -72,6 +80,7 @@ def shortcut_path(
     path: Sequence[Config], is_valid: ValidityFn, resolution: Sequence[float], *,
     wrapped: Sequence[int] = (), stop: Callable[[], bool] = lambda: False,
     known_invalid: Collection[tuple[int, int]] = (),
+    certify: CertifyFn | None = None,
 ) -> list[Config]:
     """``path`` (every vertex valid, consecutive ones joined by valid motions) with vertices
     skipped: from each kept vertex ``i``, the farthest ``j`` whose motion ``i -> j`` is valid is
@@ -89,7 +98,7 @@ def shortcut_path(
             if (i, candidate) in known_invalid:
                 continue
             if motion_is_valid(path[i], path[candidate], is_valid, resolution, wrapped,
-                               end_valid=True):
+                               end_valid=True, certify=certify):
                 j = candidate
                 break
         out.append(path[j])

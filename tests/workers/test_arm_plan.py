@@ -26,7 +26,7 @@ def _middle_blocked(calls: list):
     def is_valid(q) -> bool:
         calls.append(tuple(q))
         return not 0.15 < q[0] < 0.25
-    return SimpleNamespace(is_valid=is_valid)
+    return SimpleNamespace(is_valid=is_valid, certify=None)
 
 
 @pytest.mark.parametrize("planner, checked", [("RRTConnect", True), ("direct", False),

@@ -124,7 +124,7 @@ class Arm:
     def straight(self, a: Sequence[float], b: Sequence[float],
                  checker: CollisionChecker) -> bool:
         """Whether the joint-space straight motion ``a -> b`` is valid at the fine resolution."""
-        return motion_is_valid(a, b, checker.is_valid, self.fine)
+        return motion_is_valid(a, b, checker.is_valid, self.fine, certify=checker.certify)
 
     def path_is_valid(self, path: Sequence[Sequence[float]], checker: CollisionChecker) -> bool:
         """Whether a whole piecewise-straight path is valid at the fine resolution."""
@@ -139,25 +139,32 @@ class Arm:
         if budget <= 0:
             return None
         plan = self._plan(q_from, q_to, checker.is_valid, budget, rng.randrange(2**31),
-                          fine_first=True)
+                          fine_first=True, certify=checker.certify)
         if plan is None or (plan.planner not in CHECKED_FINE and
                             not self.path_is_valid(plan.path, checker)):
             return None
         return plan.path
 
     def _plan(self, q_from: Sequence[float], q_to: Sequence[float], is_valid, budget: float,
-              seed: int, fine_first: bool = False) -> _Planned | None:
+              seed: int, fine_first: bool = False, certify=None) -> _Planned | None:
         """A motion in the arm's joints alone, the base (if any) held at ``q_from``'s: straight
         or through one via point (checked at the fine resolution with ``fine_first``), else
-        OMPL's."""
+        OMPL's; ``certify`` is the checker's (:mod:`workers.free_space`)."""
         n = self.world.robot.spec.base_dims
         base = tuple(q_from[:n])
         if tuple(q_to[:n]) != base:
             raise ValueError("an arm motion keeps the base where it is")
         valid = is_valid if not n else (lambda q: is_valid(base + tuple(q)))
+        if n and certify is not None:
+            whole = certify
+
+            def certify(a, b, steps_n, steps):  # the base coordinates put back in front
+                return whole(base + tuple(a), base + tuple(b), steps_n, steps)
+
         plan = plan_motion(q_from[n:], q_to[n:], valid, self.limits[n:], max_time=budget,
                            seed=seed, resolution=self.resolution[n:],
-                           cheap_resolution=self.fine[n:] if fine_first else None)
+                           cheap_resolution=self.fine[n:] if fine_first else None,
+                           certify=certify)
         if not plan.solved:
             return None
         return _Planned(tuple(base + tuple(q) for q in plan.path), plan.planner)

@@ -1,0 +1,263 @@
+"""The free-space certificate against PyBullet, the oracle it must never contradict: a state it
+proves free is one the collision checker finds free, for a bolted and a mobile Panda, empty or
+holding a box, with bodies ignored; its forward kinematics against ``getLinkState``; its sphere
+covers against the hulls PyBullet collides (found by ray casts); and motions and plans that
+come out the same with and without it, for fewer PyBullet checks."""
+
+from __future__ import annotations
+
+import random
+
+import numpy as np
+import pybullet as p
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from common.concrete_state import HeldObject, Pose
+from workers.collision import CollisionChecker
+from workers.motion import plan_motion
+from workers.motion_edges import bisection_order, motion_is_valid, segment_count
+from workers.robot_spheres import robot_spheres
+from workers.sphere_cover import capsule_cover, link_cover
+from workers.world import attach, ee_pose, grasp_from_poses, set_config
+
+FINE = 0.01
+
+
+def _random_configs(world, count: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    limits = np.array(world.robot.limits)
+    return rng.uniform(limits[:, 0], limits[:, 1], size=(count, len(limits)))
+
+
+def _near_contact(checker: CollisionChecker, count: int, seed: int) -> np.ndarray:
+    """States within a few millimetres of a collision: on lines from a free configuration to a
+    colliding one, around the first colliding state at the fine resolution."""
+    world = checker.world
+    configs = _random_configs(world, 4 * count, seed)
+    colliding = np.array([checker(q) for q in configs])
+    free, hit = configs[~colliding], configs[colliding]
+    states = []
+    for a, b in zip(free, hit):
+        n = segment_count(a, b, (FINE,) * len(a))
+        first = next(k for k in range(1, n + 1) if checker(a + (k / n) * (b - a)))
+        for k in range(max(1, first - 3), first + 1):
+            for t in (0.0, 0.25, 0.5, 0.75):
+                states.append(a + ((k - t) / n) * (b - a))
+        if len(states) >= count:
+            break
+    return np.array(states[:count])
+
+
+def _assert_sound(checker: CollisionChecker, states: np.ndarray, least: float) -> None:
+    """No state the certificate proves free collides; and it proves at least ``least`` of the
+    free ones (it is worth having)."""
+    proved = checker.certificate(states)
+    colliding = np.array([checker(q) for q in states])
+    wrong = states[proved & colliding]
+    assert len(wrong) == 0, f"{len(wrong)} colliding states proved free, e.g. {wrong[0].tolist()}"
+    free = ~colliding
+    assert free.any()
+    assert proved[free].mean() >= least, proved[free].mean()
+
+
+def test_a_bolted_panda_in_clutter(table_world):
+    checker = CollisionChecker(table_world)
+    _assert_sound(checker, _random_configs(table_world, 1500, 1), least=0.6)
+    near = _near_contact(checker, 1500, 2)
+    _assert_sound(checker, near, least=0.0)
+
+
+def test_a_panda_on_its_mobile_base(mobile_world):
+    """State by state, the platform resting on the floor (touching it) keeps every state
+    unproved; along an arm motion from a valid state, the base still, it does not."""
+    checker = CollisionChecker(mobile_world)
+    _assert_sound(checker, _random_configs(mobile_world, 1000, 3), least=0.0)
+    _assert_sound(checker, _near_contact(checker, 1000, 4), least=0.0)
+    configs = _random_configs(mobile_world, 400, 5)
+    starts = [q for q in configs if not checker(q)]
+    proved = free = 0
+    for a, b in zip(starts, configs[::-1]):
+        b = np.concatenate([a[:3], b[3:]])  # the arm moves, the base stays
+        n = segment_count(a, b, (FINE,) * len(a))
+        steps = list(range(1, n + 1))
+        mask = checker.certify(a, b, n, steps)
+        states = a + (np.array(steps) / n)[:, None] * (b - a)
+        colliding = np.array([checker(q) for q in states])
+        assert not (mask & colliding).any()
+        proved += int(mask.sum())
+        free += int((~colliding).sum())
+    assert proved >= 0.3 * free, (proved, free)
+
+
+@pytest.fixture
+def held_box(table_world):
+    """A checker holding ``box05`` 6 cm below the fingertips (it hangs into things)."""
+    set_config(table_world, table_world.scene.robot.home)
+    grasp = grasp_from_poses(ee_pose(table_world), Pose((0.0, 0.0, 0.0)))
+    grasp = Pose((0.0, 0.0, 0.06), grasp.orientation)
+    checker = CollisionChecker(table_world, HeldObject("box05", grasp))
+    yield checker
+    attach(table_world, None)
+
+
+def test_a_held_box_against_the_scene_and_the_arm(held_box):
+    world = held_box.world
+    _assert_sound(held_box, _random_configs(world, 1500, 5), least=0.4)
+    _assert_sound(held_box, _near_contact(held_box, 1500, 6), least=0.0)
+
+
+def test_ignored_bodies_are_not_obstacles(table_world):
+    """Blind to the divider, the checker (and so the certificate) lets the arm through it."""
+    blind = CollisionChecker(table_world, ignore=["divider"])
+    states = _near_contact(blind, 800, 7)
+    _assert_sound(blind, states, least=0.0)
+    strict = CollisionChecker(table_world)
+    through = [q for q in _random_configs(table_world, 3000, 8)
+               if strict.colliding_bodies(q) == {"divider"}]
+    assert through, "some random states collide with the divider alone"
+    assert blind.certificate(np.array(through)).any()
+    assert not strict.certificate(np.array(through)).any()
+
+
+def test_a_flying_box_has_no_certificate(uav_world):
+    assert CollisionChecker(uav_world).certify is None
+
+
+def test_link_frames_are_pybullets(table_world, mobile_world):
+    for world in (table_world, mobile_world):
+        robot = robot_spheres(world)
+        configs = _random_configs(world, 25, 9)
+        frames = robot.frames(configs)
+        body, cid = world.robot.body, world.client
+        for q, frame in zip(configs, frames):
+            set_config(world, q)
+            for link in range(p.getNumJoints(body, physicsClientId=cid)):
+                state = p.getLinkState(body, link, computeForwardKinematics=1,
+                                       physicsClientId=cid)
+                rotation = np.array(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+                assert np.abs(frame[link + 1, :3, 3] - state[4]).max() < 1e-5
+                assert np.abs(frame[link + 1, :3, :3] - rotation).max() < 1e-5
+
+
+def test_link_covers_hold_every_surface_point_pybullet_finds(table_world):
+    """Rays cast at each link from all around hit its collision hull; every hit lies at least
+    2 mm inside the link's sphere cover (moved by PyBullet's own link frame): PyBullet grows a
+    hull by a 1 mm margin, which a ray may not see, and 1 mm is left for noise."""
+    body, cid = table_world.robot.body, table_world.client
+    rng = np.random.default_rng(10)
+    for q in _random_configs(table_world, 3, 11):
+        set_config(table_world, q)
+        for link in range(-1, p.getNumJoints(body, physicsClientId=cid)):
+            cover = link_cover(body, link, cid)
+            if not len(cover):
+                continue
+            if link == -1:
+                pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+                inertial = p.getDynamicsInfo(body, -1, physicsClientId=cid)[3:5]
+                pos, orn = p.multiplyTransforms(pos, orn, *p.invertTransform(*inertial))
+            else:
+                pos, orn = p.getLinkState(body, link, computeForwardKinematics=1,
+                                          physicsClientId=cid)[4:6]
+            rotation = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
+            centers = cover.centers @ rotation.T + np.asarray(pos)
+            middle = centers.mean(axis=0)
+            directions = rng.normal(size=(200, 3))
+            directions /= np.linalg.norm(directions, axis=1)[:, None]
+            starts = middle + 0.6 * directions
+            hits = 0
+            for hit in p.rayTestBatch(starts.tolist(), [middle.tolist()] * 200,
+                                      physicsClientId=cid):
+                if hit[0] == body and hit[1] == link:
+                    hits += 1
+                    gap = np.linalg.norm(centers - np.asarray(hit[3]), axis=1) - cover.radii
+                    assert gap.min() <= -0.002, (link, gap.min())
+            assert hits > 20, (link, hits)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(*[st.floats(-0.3, 0.3)] * 3), min_size=1, max_size=30),
+       st.integers(0, 2**31))
+def test_a_capsule_cover_holds_the_hull_of_its_points(points, seed):
+    """Points anywhere in the convex hull (random convex combinations) are inside the cover."""
+    cloud = np.array(points)
+    cover = capsule_cover(cloud, pad=0.0)
+    rng = np.random.default_rng(seed)
+    weights = rng.dirichlet(np.ones(len(cloud)), size=50)
+    inside = np.vstack([cloud, weights @ cloud])
+    gap = np.linalg.norm(inside[:, None] - cover.centers[None], axis=-1) - cover.radii
+    assert (gap.min(axis=1) <= 1e-9).all()
+
+
+def test_the_wrist_pairs_are_judged_by_a_table_and_a_folded_wrist_is_not_proved(table_world):
+    """``panda_link5`` and ``panda_link7`` are a table's pair; with joint 6 at its lower limit
+    they penetrate (PyBullet says so), and the certificate proves no such state."""
+    robot = robot_spheres(table_world)
+    pairs = {pair for table in robot.tables for pair in table.pairs}
+    assert (4, 6) in pairs
+    checker = CollisionChecker(table_world)
+    states = _random_configs(table_world, 400, 12)
+    states[:, 5] = table_world.robot.limits[5][0]
+    colliding = np.array([checker(q) for q in states])
+    assert colliding.mean() > 0.9
+    assert not checker.certificate(states)[colliding].any()
+
+
+def test_motions_and_plans_are_the_same_with_the_certificate_for_fewer_checks(table_world):
+    checker = CollisionChecker(table_world)
+    limits = table_world.robot.limits
+    rng = random.Random(13)
+
+    def free() -> tuple[float, ...]:
+        while True:
+            q = tuple(rng.uniform(lo, hi) for lo, hi in limits)
+            if not checker(q):
+                return q
+
+    calls = [0]
+
+    def counted(q):
+        calls[0] += 1
+        return checker.is_valid(q)
+
+    fine = (FINE,) * len(limits)
+    plain_checks = proved_checks = 0
+    for _ in range(25):
+        a, b = free(), free()
+        calls[0] = 0
+        expected = motion_is_valid(a, b, counted, fine)
+        plain_checks += calls[0]
+        calls[0] = 0
+        assert motion_is_valid(a, b, counted, fine, certify=checker.certify) == expected
+        proved_checks += calls[0]
+    assert proved_checks < 0.5 * plain_checks
+    for seed in range(8):
+        a, b = free(), free()
+        plain = plan_motion(a, b, checker.is_valid, limits, max_time=5.0, seed=seed)
+        proved = plan_motion(a, b, checker.is_valid, limits, max_time=5.0, seed=seed,
+                             certify=checker.certify)
+        assert plain.solved and proved.path == plain.path and proved.planner == plain.planner
+        assert proved.checks <= plain.checks
+
+
+def test_motion_checks_use_a_certificate_only_after_their_probe():
+    """A short motion never asks; a long one asks about the states after its first three, and
+    checks only those the certificate leaves, in bisection order."""
+    asked, checked = [], []
+
+    def certify(a, b, n, steps):
+        asked.append(list(steps))
+        return np.array([k % 2 == 0 for k in steps])
+
+    def is_valid(q):
+        checked.append(round(q[0] * 100))
+        return True
+
+    assert motion_is_valid((0.0,), (0.2,), is_valid, (0.01,), certify=certify)
+    assert asked == [] and len(checked) == 20
+    checked.clear()
+    assert motion_is_valid((0.0,), (1.0,), is_valid, (0.01,), certify=certify)
+    order = bisection_order(100)
+    assert asked == [order[3:]]
+    assert checked == order[:3] + [k for k in order[3:] if k % 2]

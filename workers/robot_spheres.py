@@ -1,0 +1,280 @@
+"""A world's robot as spheres: the part of :mod:`workers.free_space` every checker shares.
+
+:func:`robot_spheres` builds, once per world, the sphere cover of every link (and of a mobile
+arm's platform), a ball around each part's spheres, the self-collision pairs PyBullet checks
+(split into those spheres judge and those joint-space tables judge,
+:mod:`workers.self_pair_tables`), and how fast each part can move: ``rho[part, column]``
+bounds the metres any point of the part moves per unit of that configuration coordinate (per
+radian of a joint or of the base's yaw: the distance from the axis, bounded by the joint
+origins on the way and the cover; per metre of a base translation: 1). A straight motion that
+moves coordinate ``c`` by ``d_c`` in ``n`` steps moves no point of the part by more than
+``sum_c |d_c| * rho[part, c] / n`` per step.
+"""
+
+from __future__ import annotations
+
+import weakref
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from workers.batch_fk import ChainFK
+from workers.self_pair_tables import PairTable, tables_for
+from workers.sphere_cover import Spheres, link_cover, shape_cover, transform
+from workers.world import World
+
+TABLE_SHARE = 0.02
+"""A self pair whose sphere covers overlap in more than this share of random configurations,
+and whose relative pose depends on at most two planned joints, is judged by a table."""
+SAMPLES = 500
+"""Random configurations drawn (seeded) to measure that share."""
+PLATFORM = -2
+"""The part key of a mobile arm's platform (links are keyed by PyBullet link index)."""
+
+
+@dataclass(frozen=True)
+class Part:
+    """A rigid set of spheres: the indices of its spheres and of its ball."""
+
+    spheres: np.ndarray
+    ball: int
+
+
+def ball_around(spheres: Spheres) -> tuple[np.ndarray, float]:
+    """A sphere containing all of ``spheres``, centred on their mean."""
+    center = spheres.centers.mean(axis=0)
+    return center, float((np.linalg.norm(spheres.centers - center, axis=1)
+                          + spheres.radii).max())
+
+
+def sphere_pairs(a: Part, b: Part) -> tuple[int, int, np.ndarray, np.ndarray]:
+    """Two parts' balls and every pair of their spheres."""
+    first, second = np.meshgrid(a.spheres, b.spheres, indexing="ij")
+    return a.ball, b.ball, first.ravel(), second.ravel()
+
+
+@dataclass(frozen=True, eq=False)
+class RobotSpheres:
+    """One world's robot as spheres (see the module docstring). Spheres and balls are rows of
+    ``homogeneous`` (each in its frame, a 1 appended): the spheres first, then the balls."""
+
+    fk: ChainFK
+    base_dims: int
+    root: np.ndarray | None  # the bolted root's URDF frame; None for a mobile base
+    z0: float
+    platform_offset: np.ndarray
+    radii: np.ndarray  # (S,)
+    part_of: np.ndarray  # (S,): the part index of each sphere
+    parts: dict[int, Part]  # by link (-1 the root, PLATFORM the platform)
+    homogeneous: np.ndarray  # (S + balls, 4)
+    frames_of: np.ndarray  # (S + balls,): the frame index of each row
+    ball_radii: np.ndarray
+    pairs: tuple[tuple[int, int, np.ndarray, np.ndarray], ...]  # judged by spheres
+    tables: tuple[PairTable, ...]
+    rho: np.ndarray  # (balls, dim)
+    chain: dict[int, dict[int, float]]  # link -> ancestor joint (or -1) -> origins' distance
+    #: A mobile arm's platform box as PyBullet holds it: half extents and its frame in the
+    #: platform's; its pairs with the links are judged against the box itself, not its cover
+    #: (a box is poorly covered by spheres, and the arm stands 1 mm above it).
+    platform_box: tuple[np.ndarray, np.ndarray] | None = None
+
+    @property
+    def spheres(self) -> int:
+        """How many spheres the robot has (rows of ``homogeneous`` before the balls)."""
+        return len(self.radii)
+
+    def root_frames(self, q: np.ndarray) -> np.ndarray:
+        """The root link's URDF frames for configuration rows ``q``."""
+        if self.root is not None:
+            return self.root
+        x, y, yaw = q[:, 0], q[:, 1], q[:, 2]
+        c, s = np.cos(yaw), np.sin(yaw)
+        out = np.zeros((len(q), 4, 4))
+        out[:, 0, 0], out[:, 0, 1], out[:, 1, 0], out[:, 1, 1] = c, -s, s, c
+        out[:, 2, 2] = out[:, 3, 3] = 1.0
+        out[:, 0, 3], out[:, 1, 3], out[:, 2, 3] = x, y, self.z0
+        return out
+
+    def frames(self, q: np.ndarray) -> np.ndarray:
+        """``(N, links + 2, 4, 4)``: every link's frame (the root first) and the platform's."""
+        root = self.root_frames(q)
+        links = self.fk.frames(q[:, self.base_dims:], root)
+        platform = root if root.ndim == 3 else np.broadcast_to(root, (len(q), 4, 4))
+        return np.concatenate([links, (platform @ self.platform_offset)[:, None]], axis=1)
+
+    def centers(self, frames: np.ndarray) -> np.ndarray:
+        """``(N, S + balls, 3)``: the spheres' and balls' centres in the world."""
+        return np.einsum("nsij,sj->nsi", frames[:, self.frames_of, :3, :], self.homogeneous,
+                         optimize=True)
+
+    def rho_of(self, link: int, reach: float) -> np.ndarray:
+        """``rho`` of a body rigidly fixed to ``link`` whose points are within ``reach`` of the
+        link frame's origin (a held object on the end effector)."""
+        row = np.zeros(self.base_dims + len(self.fk.active))
+        for joint, distance in self.chain.get(link, {}).items():
+            if joint == -1:
+                if self.base_dims:
+                    row[0] = row[1] = 1.0
+                    row[2] = distance + reach
+            else:
+                column = self.fk.active.index(joint) if joint in self.fk.active else -1
+                if column >= 0:
+                    row[self.base_dims + column] = distance + reach
+        return row
+
+
+_cache: weakref.WeakKeyDictionary[World, RobotSpheres | None] = weakref.WeakKeyDictionary()
+
+
+def robot_spheres(world: World) -> RobotSpheres | None:
+    """The world's robot as spheres, built on first use; ``None`` for a robot that is not a
+    URDF arm (bolted or mobile) or has a shape spheres cannot cover."""
+    if world not in _cache:
+        _cache[world] = _build(world)
+    return _cache[world]
+
+
+def _build(world: World) -> RobotSpheres | None:
+    robot, cid = world.robot, world.client
+    spec = robot.spec
+    if spec.urdf is None or spec.kind not in ("fixed", "mobile"):
+        return None
+    body = robot.body
+    n_links = p.getNumJoints(body, physicsClientId=cid)
+    covers: dict[int, Spheres] = {}
+    for link in range(-1, n_links):
+        cover = link_cover(body, link, cid)
+        if cover is None:
+            return None
+        if len(cover):
+            covers[link] = cover
+    offset = transform(spec.platform_offset.position, spec.platform_offset.orientation)
+    platform_box = None
+    if robot.platform is not None:
+        data = p.getCollisionShapeData(robot.platform, -1, physicsClientId=cid)[0]
+        platform = shape_cover(data)
+        if platform is None or data[2] != p.GEOM_BOX:
+            return None
+        covers[PLATFORM] = platform
+        platform_box = (np.asarray(data[3], dtype=float) / 2.0, transform(data[5], data[6]))
+    fk = ChainFK(body, cid, robot.joint_indices)
+    root = None
+    if spec.kind == "fixed":
+        pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+        inertial = transform(*p.getDynamicsInfo(body, -1, physicsClientId=cid)[3:5])
+        root = transform(pos, orn) @ np.linalg.inv(inertial)
+    keys = sorted(covers)
+    radii = np.concatenate([covers[k].radii for k in keys])
+    parts, ball_centers, ball_radii, ball_frames, part_of = {}, [], [], [], []
+    start = 0
+    for i, k in enumerate(keys):
+        index = np.arange(start, start + len(covers[k]))
+        start += len(covers[k])
+        center, radius = ball_around(covers[k])
+        parts[k] = Part(index, i)
+        ball_centers.append(center)
+        ball_radii.append(radius)
+        ball_frames.append(n_links + 1 if k == PLATFORM else k + 1)
+        part_of += [i] * len(index)
+    centers = np.vstack([np.concatenate([covers[k].centers for k in keys]), ball_centers])
+    frames_of = np.concatenate([[f for k, f in zip(keys, ball_frames)
+                                 for _ in range(len(covers[k]))], ball_frames]).astype(int)
+    homogeneous = np.hstack([centers, np.ones((len(centers), 1))])
+    chain = _chains(world, fk, n_links)
+    partial = RobotSpheres(fk, spec.base_dims, root, spec.base_pose.position[2], offset, radii,
+                           np.asarray(part_of), parts, homogeneous, frames_of,
+                           np.asarray(ball_radii), (), (), np.zeros(0), chain)
+    rho = np.array([_rho(partial, k, covers[k], offset) for k in keys])
+    pairs, table_pairs = _split_self_pairs(world, partial, keys)
+    tables = []
+    if table_pairs:
+        joints = robot.joint_indices
+        base = spec.base_dims
+        rows = [(a, b, cols, tuple(max(rho[parts[a].ball, base + c],
+                                       rho[parts[b].ball, base + c]) for c in cols))
+                for a, b, cols in table_pairs]
+        tables = tables_for(spec, rows, joints, robot.limits[base:])
+    return RobotSpheres(fk, spec.base_dims, root, spec.base_pose.position[2], offset, radii,
+                        np.asarray(part_of), parts, homogeneous, frames_of,
+                        np.asarray(ball_radii), tuple(pairs), tuple(tables), rho, chain,
+                        platform_box)
+
+
+def _chains(world: World, fk: ChainFK, n_links: int) -> dict[int, dict[int, float]]:
+    """For each link, the distance (config-invariant) from its frame's origin to each ancestor
+    joint's origin (and the root's, -1), summed over the joint origins on the way."""
+    cid, body = world.client, world.robot.body
+    frames = fk.frames(np.zeros((1, len(fk.active))), np.eye(4))[0]
+    origin = {link: frames[link + 1, :3, 3] for link in range(-1, n_links)}
+    parent = {j: p.getJointInfo(body, j, physicsClientId=cid)[16] for j in range(n_links)}
+    chains: dict[int, dict[int, float]] = {-1: {-1: 0.0}}
+    for link in range(n_links):
+        distances, total, here = {link: 0.0}, 0.0, link
+        while here != -1:
+            up = parent[here]
+            total += float(np.linalg.norm(origin[here] - origin[up]))
+            distances[up] = total
+            here = up
+        chains[link] = distances
+    return chains
+
+
+def _rho(robot: RobotSpheres, key: int, cover: Spheres, offset: np.ndarray) -> np.ndarray:
+    """The ``rho`` row of one part (see the module docstring)."""
+    if key == PLATFORM:
+        centers = cover.centers @ offset[:3, :3].T + offset[:3, 3]
+        reach = float((np.linalg.norm(centers[:, :2], axis=1) + cover.radii).max())
+        row = np.zeros(robot.base_dims + len(robot.fk.active))
+        row[0] = row[1] = 1.0
+        row[2] = reach
+        return row
+    if key == -1 and robot.root is not None:
+        return np.zeros(len(robot.fk.active))
+    reach = float((np.linalg.norm(cover.centers, axis=1) + cover.radii).max())
+    return robot.rho_of(key, reach)
+
+
+def _checked_self_pairs(world: World, keys: Sequence[int]) -> list[tuple[int, int]]:
+    """The link pairs PyBullet checks for self-collision: all but parent and child and the
+    spec's disabled pairs (the platform's, with every link but the root, are judged apart)."""
+    robot, cid = world.robot, world.client
+    spec = robot.spec
+    disabled = {frozenset((robot.link_index[a], robot.link_index[b]))
+                for a, b in spec.disabled_collisions}
+    parent = {j: p.getJointInfo(robot.body, j, physicsClientId=cid)[16] for j in keys if j >= 0}
+    pairs = []
+    for i, a in enumerate(keys):
+        for b in keys[i + 1:]:
+            if PLATFORM in (a, b):
+                continue
+            if (spec.self_collision and frozenset((a, b)) not in disabled
+                  and parent.get(b) != a and parent.get(a) != b):
+                pairs.append((a, b))
+    return pairs
+
+
+def _split_self_pairs(world: World, robot: RobotSpheres, keys: Sequence[int]):
+    """The sphere pairs of the self pairs spheres judge, and the ``(a, b, columns)`` of those a
+    table judges (see :data:`TABLE_SHARE`)."""
+    rng = np.random.default_rng(0)
+    limits = np.array(world.robot.limits)
+    q = rng.uniform(limits[:, 0], limits[:, 1], size=(SAMPLES, len(limits)))
+    centers = robot.centers(robot.frames(q))
+    depends = robot.fk.depends
+    revolute = {c for c, j in enumerate(world.robot.joint_indices)
+                if p.getJointInfo(world.robot.body, j, physicsClientId=world.client)[2]
+                == p.JOINT_REVOLUTE}
+    spheres, tables = [], []
+    for a, b in _checked_self_pairs(world, keys):
+        pair = sphere_pairs(robot.parts[a], robot.parts[b])
+        ia, ib = pair[2], pair[3]
+        gap = np.linalg.norm(centers[:, ia] - centers[:, ib], axis=-1)
+        overlap = (gap <= robot.radii[ia] + robot.radii[ib]).any(axis=1).mean()
+        columns = tuple(sorted(depends.get(a, frozenset()) ^ depends.get(b, frozenset())))
+        if overlap > TABLE_SHARE and len(columns) <= 2 and set(columns) <= revolute:
+            tables.append((a, b, columns))
+        else:
+            spheres.append(pair)
+    return spheres, tables
