@@ -19,6 +19,7 @@ from workers.collision import CollisionChecker
 from workers.motion import plan_motion
 from workers.motion_edges import bisection_order, motion_is_valid, segment_count
 from workers.robot_spheres import robot_spheres
+from workers.self_pair_tables import FREE, UNKNOWN
 from workers.sphere_cover import capsule_cover, link_cover
 from workers.world import attach, ee_pose, grasp_from_poses, set_config
 
@@ -67,6 +68,20 @@ def test_a_bolted_panda_in_clutter(table_world):
     _assert_sound(checker, _random_configs(table_world, 1500, 1), least=0.6)
     near = _near_contact(checker, 1500, 2)
     _assert_sound(checker, near, least=0.0)
+
+
+def test_tables_judged_on_demand_are_sound_too(monkeypatch):
+    """Without the tables judged beforehand, a fresh world judges its cells as states come."""
+    import workers.self_pair_tables as tables
+    from tests.workers.worlds import world_of
+    from workers.scenes import cluttered_table
+
+    monkeypatch.setattr(tables, "_shipped", [{}])
+    for world in world_of(cluttered_table(0)):
+        checker = CollisionChecker(world)
+        _assert_sound(checker, _random_configs(world, 800, 15), least=0.6)
+        _assert_sound(checker, _near_contact(checker, 800, 16), least=0.0)
+        assert all((t.cells != UNKNOWN).any() for t in robot_spheres(world).tables)
 
 
 def test_a_panda_on_its_mobile_base(mobile_world):
@@ -261,3 +276,22 @@ def test_motion_checks_use_a_certificate_only_after_their_probe():
     order = bisection_order(100)
     assert asked == [order[3:]]
     assert checked == order[:3] + [k for k in order[3:] if k % 2]
+
+
+def test_the_shipped_wrist_tables_are_the_panda_s_and_agree_with_pybullet(table_world):
+    """The tables judged beforehand load for the Panda (nothing left to judge), and cells they
+    call free are free when judged again now, on this PyBullet; a table whose key does not match
+    starts empty and judges on demand."""
+    import dataclasses
+
+    robot = robot_spheres(table_world)
+    rng = np.random.default_rng(14)
+    for table in robot.tables:
+        grid = table._grid()
+        assert (grid != UNKNOWN).all(), table.columns
+        free = np.argwhere(grid == FREE)
+        for cell in free[rng.choice(len(free), size=min(len(free), 150), replace=False)]:
+            assert table._judge(tuple(int(c) for c in cell)) == FREE, (table.columns, cell)
+    first = robot.tables[0]
+    widened = dataclasses.replace(first, reach=tuple(2 * r for r in first.reach), cells=None)
+    assert (widened._grid() == UNKNOWN).all()
