@@ -18,7 +18,12 @@ collision checks per second, both raw (a tight loop over random configurations) 
 (checks made during planning / planning time). Results go to ``bench/results/motion.md`` and
 ``.json`` (and ``motion.png`` when matplotlib is installed).
 
-Usage: ``python bench/motion.py [--queries 100] [--seed 0] [--max-time 10] [--skip-baseline]``
+stamp runs twice per query, alternating ``--runs`` times: with its checker's free-space
+certificate (``workers.free_space``) and with every state left to PyBullet; per query, the run
+of median time is reported.
+
+Usage: ``python bench/motion.py [--queries 100] [--seed 0] [--max-time 10] [--skip-baseline]
+[--runs 3]``
 """
 
 from __future__ import annotations
@@ -113,15 +118,20 @@ def raw_throughput(collision_fn, configs, min_time: float = 1.0) -> tuple[float,
             return count / elapsed, count / max(1e-9, time.process_time() - c0)
 
 
-def run_stamp(world: World, queries, max_time: float) -> list[QueryResult]:
+def run_stamp(world: World, queries, max_time: float, certify: bool = True
+              ) -> list[QueryResult]:
+    """stamp's planner on every query; ``certify``: with the checker's free-space certificate
+    (``workers.free_space``), else every state checked by PyBullet."""
     checker = CollisionChecker(world)
     limits = world.robot.limits
     resolution = (JOINT_RESOLUTION,) * len(limits)
+    proof = checker.certify if certify else None
     results = []
     for i, (start, goal) in enumerate(queries):
         t0, c0 = time.perf_counter(), time.process_time()
         r = plan_motion(
-            start, goal, checker.is_valid, limits, max_time=max_time, seed=i, resolution=resolution
+            start, goal, checker.is_valid, limits, max_time=max_time, seed=i, resolution=resolution,
+            certify=proof,
         )
         total, cpu = time.perf_counter() - t0, time.process_time() - c0
         ok = r.solved and path_is_valid(r.path, checker.is_valid, resolution)
@@ -220,6 +230,15 @@ def run_baseline(world: World, queries, max_time: float) -> tuple[list[QueryResu
     return results, collision_fn
 
 
+def median_runs(runs: list[list[QueryResult]]) -> list[QueryResult]:
+    """Per query, the run of median wall-clock time (the runs of one planner, side by side)."""
+    merged = []
+    for by_query in zip(*runs):
+        ordered = sorted(by_query, key=lambda r: r.total_time)
+        merged.append(ordered[len(ordered) // 2])
+    return merged
+
+
 def summarise(name: str, results: list[QueryResult], raw_cps: tuple[float, float]) -> Summary:
     times = [r.total_time for r in results]
     cpu = [r.cpu_time for r in results]
@@ -294,6 +313,7 @@ def main(
     max_time: float = 10.0,
     skip_baseline: bool = False,
     out_dir: Path = ROOT / "bench" / "results",
+    runs: int = 3,
 ) -> list[Summary]:
     """Run the benchmark, write the result files, return the summaries."""
     client = connect()
@@ -302,11 +322,18 @@ def main(
     pairs = sample_queries(checker, queries, seed)
     configs = [q for pair in pairs for q in pair]
 
-    log.info("stamp: %d queries", queries)
-    stamp = run_stamp(world, pairs, max_time)
+    log.info("stamp: %d queries, %d runs each with and without the certificate", queries, runs)
+    with_runs, without_runs = [], []
+    for _ in range(runs):  # alternating, so that both see the same machine
+        without_runs.append(run_stamp(world, pairs, max_time, certify=False))
+        with_runs.append(run_stamp(world, pairs, max_time, certify=True))
+    stamp, plain = median_runs(with_runs), median_runs(without_runs)
     raw = raw_throughput(checker, configs)
-    summaries = [summarise("stamp (direct, via, RRTConnect)", stamp, raw)]
-    all_results = {"stamp": stamp}
+    summaries = [summarise("stamp, PyBullet checks only", plain, raw),
+                 summarise("stamp (direct, via, RRTConnect)", stamp, raw)]
+    all_results = {"stamp": stamp, "stamp, PyBullet only": plain}
+    same = sum(a.waypoints == b.waypoints and a.success == b.success
+               for a, b in zip(stamp, plain))
     if not skip_baseline:
         try:
             import pybullet_planning  # noqa: F401
@@ -327,6 +354,10 @@ def main(
         "queries": f"{queries} pairs of uniform random collision-free configurations (seed {seed})",
         "resolution": f"{JOINT_RESOLUTION} rad per joint, max-norm, both planners",
         "budget": f"{max_time} s per query",
+        "runs": f"{runs} per stamp variant, alternating; per query the run of median time",
+        "certificate": "stamp's checker proves many states of a long motion free without "
+        "PyBullet (workers.free_space); checks/query counts PyBullet checks; "
+        f"same path with and without it on {same} of {queries} queries",
         "success": "path found within budget, collision-free (stamp's checker) at the resolution",
         "direct paths (stamp)": sum(r.waypoints == 2 for r in stamp),
         "paths by planner (stamp)": ", ".join(
@@ -361,6 +392,7 @@ if __name__ == "__main__":
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-time", type=float, default=10.0)
     parser.add_argument("--skip-baseline", action="store_true")
+    parser.add_argument("--runs", type=int, default=3)
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", stream=sys.stderr)
-    main(args.queries, args.seed, args.max_time, args.skip_baseline)
+    main(args.queries, args.seed, args.max_time, args.skip_baseline, runs=args.runs)

@@ -6,13 +6,15 @@ through the worker pool to one local worker that is never left waiting for work.
 measurement runs in a fresh process from a source tree (``--trees``: this repository and, for
 the comparison, a git worktree of an older commit), with that tree's own ``bench/solve.py``
 functions, so each side measures its own code; the trees alternate, ``--runs`` times.
+``--certificate-off`` adds the last tree again with its free-space certificate switched off
+(``STAMP_CERTIFICATE=off``, ``workers.free_space``): what the certificate alone is worth.
 
 ``--inline`` refines the batch in this process without zenoh (a world cache and the
 executor's job handler, exactly what the worker's child runs) with the code of the first of
 ``--trees``, for a profiler:
 ``py-spy record -o profile.svg -- python bench/throughput.py --inline --trees /tmp/base``.
 
-Usage: ``python bench/throughput.py --trees . /tmp/base [--runs 5] [--jobs 24]``
+Usage: ``python bench/throughput.py --trees /tmp/base . [--runs 5] [--jobs 24] [--certificate-off]``
 """
 
 from __future__ import annotations
@@ -79,6 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--problem", default="clear-delicate-6")
     parser.add_argument("--child", type=Path, help=argparse.SUPPRESS)
     parser.add_argument("--inline", action="store_true")
+    parser.add_argument("--certificate-off", action="store_true")
     parser.add_argument("--out-dir", type=Path, default=ROOT / "bench" / "results")
     args = parser.parse_args(argv)
     if args.child is not None:
@@ -88,30 +91,35 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(inline(args.trees[0].resolve(), args.problem, args.jobs)))
         return 0
     trees = [tree.resolve() for tree in args.trees]
+    variants = [(tree.name, tree, {}) for tree in trees]
+    if args.certificate_off:
+        variants.append((f"{trees[-1].name} (certificate off)", trees[-1],
+                         {"STAMP_CERTIFICATE": "off"}))
     rows = []
     for run in range(args.runs):
-        for tree in trees:
-            env = dict(os.environ, PYTHONPATH=str(tree))
+        for name, tree, extra in variants:
+            env = dict(os.environ, PYTHONPATH=str(tree), **extra)
             out = subprocess.run([sys.executable, __file__, "--child", str(tree), "--problem",
                                   args.problem, "--jobs", str(args.jobs)], cwd=tree, env=env,
                                  capture_output=True, text=True, check=True).stdout
-            row = json.loads(out.strip().splitlines()[-1]) | {"tree": str(tree), "run": run}
+            row = json.loads(out.strip().splitlines()[-1]) | {"tree": name, "run": run}
             rows.append(row)
-            print(f"run {run + 1} {tree.name}: {row['actions_per_s']:.1f} refined actions/s "
+            print(f"run {run + 1} {name}: {row['actions_per_s']:.1f} refined actions/s "
                   f"({row['refined_actions']} in {row['seconds']:.2f} s)", file=sys.stderr,
                   flush=True)
     lines = ["| tree | runs | median refined actions/s | median s for the batch |",
              "|---|---:|---:|---:|"]
-    medians = {}
-    for tree in trees:
-        rs = [r for r in rows if r["tree"] == str(tree)]
-        medians[tree] = statistics.median(r["actions_per_s"] for r in rs)
-        lines.append(f"| {tree.name} | {len(rs)} | {medians[tree]:.1f} | "
+    for name, _, _ in variants:
+        rs = [r for r in rows if r["tree"] == name]
+        lines.append(f"| {name} | {len(rs)} | "
+                     f"{statistics.median(r['actions_per_s'] for r in rs):.1f} | "
                      f"{statistics.median(r['seconds'] for r in rs):.2f} |")
-    if len(trees) == 2:
+    first = variants[0][0]
+    for name, _, _ in variants[1:]:
         paired = [b["actions_per_s"] / a["actions_per_s"]
-                  for a, b in zip(rows[0::2], rows[1::2])]
-        lines.append(f"\n{trees[1].name} / {trees[0].name}: median of paired ratios "
+                  for a, b in zip([r for r in rows if r["tree"] == first],
+                                  [r for r in rows if r["tree"] == name])]
+        lines.append(f"\n{name} / {first}: median of paired ratios "
                      f"{statistics.median(paired):.2f}")
     report = "\n".join(lines)
     print(report)

@@ -295,3 +295,10 @@ def test_the_shipped_wrist_tables_are_the_panda_s_and_agree_with_pybullet(table_
     first = robot.tables[0]
     widened = dataclasses.replace(first, reach=tuple(2 * r for r in first.reach), cells=None)
     assert (widened._grid() == UNKNOWN).all()
+
+
+def test_the_switch_leaves_every_state_to_pybullet(table_world, monkeypatch):
+    monkeypatch.setenv("STAMP_CERTIFICATE", "off")
+    assert CollisionChecker(table_world).certify is None
+    monkeypatch.setenv("STAMP_CERTIFICATE", "on")
+    assert CollisionChecker(table_world).certify is not None
