@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import pybullet as p
 
 from common.concrete_state import HeldObject, Pose
-from workers.free_space import FreeSpaceCertificate, certificate
+from workers.free_space import FreeSpaceCertificate, certificate, certify_for
 from workers.motion_edges import CertifyFn
 from workers.world import World, attach, make_config_setter
 
@@ -106,9 +106,10 @@ class CollisionChecker:
     @property
     def certify(self) -> CertifyFn | None:
         """The ``certify`` argument of the motion checks (:mod:`workers.motion_edges`): the
-        certificate's :meth:`~workers.free_space.FreeSpaceCertificate.motion`, or ``None``."""
-        cert = self.certificate
-        return None if cert is None else cert.motion
+        certificate's :meth:`~workers.free_space.FreeSpaceCertificate.motion` once the process
+        has offered enough states for building it to pay (:data:`workers.free_space.WARM_UP`),
+        or ``None``."""
+        return certify_for(self.world, self.held, self.carried, self._ignore)
 
     @staticmethod
     def _make_hold(world: World, held: HeldObject | None,

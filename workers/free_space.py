@@ -31,6 +31,7 @@ from workers.robot_spheres import (
     ball_around,
     robot_spheres,
     sphere_pairs,
+    supported,
 )
 from workers.sphere_cover import Spheres, body_cover, transform
 from workers.world import World
@@ -236,6 +237,33 @@ def _clear(centers: np.ndarray, mid: np.ndarray, half: np.ndarray, radii: np.nda
 SWITCH = "STAMP_CERTIFICATE"
 """Environment variable: ``off`` leaves every state to PyBullet (the same answers, slower), to
 rule the certificate out when chasing a problem, or to measure it."""
+
+WARM_UP = 2000
+"""States a process offers the certificate before it is built: building one costs about what
+2,000 PyBullet checks do (25 ms), which a small problem's whole refinement may not make
+(``stamp solve find_the_can``); until then the states are PyBullet's, in the same order."""
+_offered = [0]
+
+
+def _warming(a: Sequence[float], b: Sequence[float], n: int, steps: Sequence[int]
+             ) -> np.ndarray:
+    """The ``certify`` before :data:`WARM_UP`: counts the states and proves none."""
+    _offered[0] += len(steps)
+    return np.zeros(len(steps), bool)
+
+
+def certify_for(world: World, held: HeldObject | None, carried: Sequence[tuple[str, Pose]],
+                ignore: Iterable[int]):
+    """What a checker passes to its motion checks as ``certify``: :func:`_warming` until the
+    process has offered :data:`WARM_UP` states (or has a certificate already), then the
+    certificate's ``motion``; ``None`` where there is none."""
+    if os.environ.get(SWITCH, "").lower() == "off" or not supported(world.robot.spec):
+        return None
+    if _offered[0] < WARM_UP and not _cache:
+        return _warming
+    made = certificate(world, held, carried, ignore)
+    return None if made is None else made.motion
+
 
 _cache: weakref.WeakKeyDictionary[World, OrderedDict] = weakref.WeakKeyDictionary()
 CACHED = 64

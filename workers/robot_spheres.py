@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
+from common.scene import RobotSpec
 from workers.batch_fk import ChainFK
 from workers.self_pair_tables import PairTable, tables_for
 from workers.sphere_cover import Spheres, link_cover, shape_cover, transform
@@ -28,7 +29,7 @@ from workers.world import World
 TABLE_SHARE = 0.02
 """A self pair whose sphere covers overlap in more than this share of random configurations,
 and whose relative pose depends on at most two planned joints, is judged by a table."""
-SAMPLES = 500
+SAMPLES = 200
 """Random configurations drawn (seeded) to measure that share."""
 PLATFORM = -2
 """The part key of a mobile arm's platform (links are keyed by PyBullet link index)."""
@@ -136,10 +137,15 @@ def robot_spheres(world: World) -> RobotSpheres | None:
     return _cache[world]
 
 
+def supported(spec: RobotSpec) -> bool:
+    """Whether a robot can have spheres at all: a URDF arm, bolted or mobile."""
+    return spec.urdf is not None and spec.kind in ("fixed", "mobile")
+
+
 def _build(world: World) -> RobotSpheres | None:
     robot, cid = world.robot, world.client
     spec = robot.spec
-    if spec.urdf is None or spec.kind not in ("fixed", "mobile"):
+    if not supported(spec):
         return None
     body = robot.body
     n_links = p.getNumJoints(body, physicsClientId=cid)
@@ -195,7 +201,9 @@ def _build(world: World) -> RobotSpheres | None:
         rows = [(a, b, cols, tuple(max(rho[parts[a].ball, base + c],
                                        rho[parts[b].ball, base + c]) for c in cols))
                 for a, b, cols in table_pairs]
-        tables = tables_for(spec, rows, joints, robot.limits[base:])
+        meshes = {link: tuple(d[4].decode() for d in p.getCollisionShapeData(
+            body, link, physicsClientId=cid)) for a, b, _ in table_pairs for link in (a, b)}
+        tables = tables_for(spec, rows, joints, robot.limits[base:], meshes)
     return RobotSpheres(fk, spec.base_dims, root, spec.base_pose.position[2], offset, radii,
                         np.asarray(part_of), parts, homogeneous, frames_of,
                         np.asarray(ball_radii), tuple(pairs), tuple(tables), rho, chain,

@@ -14,17 +14,16 @@ alone (one per robot per process), so judging never moves the world's robot. Jud
 few hundred motions visit takes a quarter of a second, so the tables of the robots the project
 ships are judged whole beforehand (``python -m workers.self_pair_tables`` writes
 :data:`SHIPPED`) and loaded when everything a cell depends on is the same: the URDF and the
-collision meshes of the pair's links, PyBullet's version, the pinned joints, the limits, the
+collision meshes of the pair's links, PyBullet's API version, the pinned joints, the limits, the
 reach and the width.
 """
 
 from __future__ import annotations
 
 import hashlib
-import importlib.metadata
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -72,6 +71,7 @@ class PairTable:
     limits: tuple[tuple[float, float], ...]
     reach: tuple[float, ...]  # metres moved per radian of each joint, at most
     pairs: list[tuple[int, int]] = field(default_factory=list)
+    files: tuple[str, ...] = ()  # the pair links' collision meshes, for the key
     cells: np.ndarray | None = field(default=None, repr=False)
 
     def _grid(self) -> np.ndarray:
@@ -141,15 +141,9 @@ class PairTable:
 
     def key(self) -> str:
         """A digest of everything the cells depend on (see the module docstring)."""
-        world = robot_alone(self.spec)
-        cid, body = world.client, world.robot.body
         spec = self.spec
-        files = [spec.urdf.path if spec.urdf is not None else ""]
-        for link in sorted({link for pair in self.pairs for link in pair}):
-            files += [d[4].decode() for d in p.getCollisionShapeData(body, link,
-                                                                     physicsClientId=cid)]
         digest = hashlib.sha256()
-        for name in files:
+        for name in (spec.urdf.path if spec.urdf is not None else "", *self.files):
             path = Path(name)
             if not path.is_absolute():
                 import pybullet_data
@@ -157,7 +151,7 @@ class PairTable:
                 path = Path(pybullet_data.getDataPath()) / name
             digest.update(path.read_bytes() if path.is_file() else name.encode())
         described = {
-            "pybullet": importlib.metadata.version("pybullet"),
+            "pybullet": p.getAPIVersion(),  # importlib.metadata costs a worker 17 ms
             "scale": spec.urdf.scale if spec.urdf is not None else 1.0,
             "pinned": [list(v) for v in spec.fixed_joint_values],
             "joints": list(self.joints),
@@ -172,11 +166,12 @@ class PairTable:
 
 def tables_for(spec: RobotSpec,
                pairs: Sequence[tuple[int, int, tuple[int, ...], tuple[float, ...]]],
-               joints: Sequence[int], limits: Sequence[tuple[float, float]]) -> list[PairTable]:
+               joints: Sequence[int], limits: Sequence[tuple[float, float]],
+               meshes: Mapping[int, tuple[str, ...]]) -> list[PairTable]:
     """One table per set of planned joints among ``pairs`` (``(link_a, link_b, columns,
     reach)``: ``reach[k]`` bounds the metres either link moves relative to the other per radian
     of joint ``columns[k]``); ``joints`` maps a column to its PyBullet joint, ``limits`` to its
-    range."""
+    range, ``meshes`` a link to its collision mesh files."""
     tables: dict[tuple[int, ...], PairTable] = {}
     for link_a, link_b, columns, reach in pairs:
         table = tables.get(columns)
@@ -187,6 +182,9 @@ def tables_for(spec: RobotSpec,
         else:
             table.reach = tuple(max(r, s) for r, s in zip(table.reach, reach))
         table.pairs.append((link_a, link_b))
+    for table in tables.values():
+        links = sorted({link for pair in table.pairs for link in pair})
+        table.files = tuple(name for link in links for name in meshes.get(link, ()))
     return list(tables.values())
 
 

@@ -81,14 +81,14 @@ def _segment_cover(a: np.ndarray, b: np.ndarray, radius: float, pad: float) -> S
 @functools.lru_cache(maxsize=64)
 def _obj_vertices(path: str) -> np.ndarray:
     """The vertices (``v`` lines) of a Wavefront OBJ file."""
-    rows = []
     with open(path, encoding="utf-8", errors="replace") as f:
-        for line in f:
-            if line.startswith("v "):
-                rows.append([float(t) for t in line.split()[1:4]])
+        rows = [line[2:] for line in f if line.startswith("v ")]
     if not rows:
         raise ValueError(f"{path}: no vertices")
-    return np.asarray(rows)
+    try:  # one parse for the whole file
+        return np.array(" ".join(rows).split(), dtype=float).reshape(len(rows), -1)[:, :3]
+    except ValueError:  # lines of different lengths (some with a w or a colour)
+        return np.array([[float(t) for t in row.split()[:3]] for row in rows])
 
 
 def transform(position, orientation) -> np.ndarray:

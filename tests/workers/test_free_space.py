@@ -15,6 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from common.concrete_state import HeldObject, Pose
+from workers import free_space
 from workers.collision import CollisionChecker
 from workers.motion import plan_motion
 from workers.motion_edges import bisection_order, motion_is_valid, segment_count
@@ -24,6 +25,12 @@ from workers.sphere_cover import capsule_cover, link_cover
 from workers.world import attach, ee_pose, grasp_from_poses, set_config
 
 FINE = 0.01
+
+
+@pytest.fixture(autouse=True)
+def warm(monkeypatch):
+    """The process has offered enough states: ``certify`` is the certificate's at once."""
+    monkeypatch.setattr(free_space, "_offered", [free_space.WARM_UP])
 
 
 def _random_configs(world, count: int, seed: int) -> np.ndarray:
@@ -302,3 +309,22 @@ def test_the_switch_leaves_every_state_to_pybullet(table_world, monkeypatch):
     assert CollisionChecker(table_world).certify is None
     monkeypatch.setenv("STAMP_CERTIFICATE", "on")
     assert CollisionChecker(table_world).certify is not None
+
+
+def test_a_process_warms_up_before_building_a_certificate(table_world, monkeypatch):
+    """Until the process has offered WARM_UP states, certify proves none (PyBullet checks them
+    all, as without it), then it is the certificate's."""
+    import weakref
+
+    monkeypatch.setattr(free_space, "_offered", [0])
+    monkeypatch.setattr(free_space, "_cache", weakref.WeakKeyDictionary())
+    checker = CollisionChecker(table_world)
+    a, b = (0.0,) * 7, (0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0)
+    steps = list(range(1, 101))
+    offered = 0
+    while offered < free_space.WARM_UP:
+        assert not checker.certify(a, b, 100, steps).any()
+        offered += len(steps)
+    assert not free_space._cache
+    assert checker.certify(a, b, 100, steps).any()
+    assert free_space._cache
