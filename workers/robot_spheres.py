@@ -6,13 +6,13 @@ arm's platform), a ball around each part's spheres, the self-collision pairs PyB
 :mod:`workers.self_pair_tables`), and how fast each part can move: ``rho[part, column]``
 bounds the metres any point of the part moves per unit of that configuration coordinate (per
 radian of a joint or of the base's yaw: the distance from the axis, bounded by the joint
-origins on the way and the cover; per metre of a base translation: 1). A straight motion that
-moves coordinate ``c`` by ``d_c`` in ``n`` steps moves no point of the part by more than
-``sum_c |d_c| * rho[part, c] / n`` per step.
+origins on the way and the cover; per metre of a base translation: 1): how far a table's cell
+lets its links move.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -67,7 +67,6 @@ class RobotSpheres:
     z0: float
     platform_offset: np.ndarray
     radii: np.ndarray  # (S,)
-    part_of: np.ndarray  # (S,): the part index of each sphere
     parts: dict[int, Part]  # by link (-1 the root, PLATFORM the platform)
     homogeneous: np.ndarray  # (S + balls, 4)
     frames_of: np.ndarray  # (S + balls,): the frame index of each row
@@ -173,7 +172,7 @@ def _build(world: World) -> RobotSpheres | None:
         root = transform(pos, orn) @ np.linalg.inv(inertial)
     keys = sorted(covers)
     radii = np.concatenate([covers[k].radii for k in keys])
-    parts, ball_centers, ball_radii, ball_frames, part_of = {}, [], [], [], []
+    parts, ball_centers, ball_radii, ball_frames = {}, [], [], []
     start = 0
     for i, k in enumerate(keys):
         index = np.arange(start, start + len(covers[k]))
@@ -183,15 +182,14 @@ def _build(world: World) -> RobotSpheres | None:
         ball_centers.append(center)
         ball_radii.append(radius)
         ball_frames.append(n_links + 1 if k == PLATFORM else k + 1)
-        part_of += [i] * len(index)
     centers = np.vstack([np.concatenate([covers[k].centers for k in keys]), ball_centers])
     frames_of = np.concatenate([[f for k, f in zip(keys, ball_frames)
                                  for _ in range(len(covers[k]))], ball_frames]).astype(int)
     homogeneous = np.hstack([centers, np.ones((len(centers), 1))])
     chain = _chains(world, fk, n_links)
     partial = RobotSpheres(fk, spec.base_dims, root, spec.base_pose.position[2], offset, radii,
-                           np.asarray(part_of), parts, homogeneous, frames_of,
-                           np.asarray(ball_radii), (), (), np.zeros(0), chain)
+                           parts, homogeneous, frames_of, np.asarray(ball_radii), (), (),
+                           np.zeros(0), chain, platform_box)
     rho = np.array([_rho(partial, k, covers[k], offset) for k in keys])
     pairs, table_pairs = _split_self_pairs(world, partial, keys)
     tables = []
@@ -204,10 +202,7 @@ def _build(world: World) -> RobotSpheres | None:
         meshes = {link: tuple(d[4].decode() for d in p.getCollisionShapeData(
             body, link, physicsClientId=cid)) for a, b, _ in table_pairs for link in (a, b)}
         tables = tables_for(spec, rows, joints, robot.limits[base:], meshes)
-    return RobotSpheres(fk, spec.base_dims, root, spec.base_pose.position[2], offset, radii,
-                        np.asarray(part_of), parts, homogeneous, frames_of,
-                        np.asarray(ball_radii), tuple(pairs), tuple(tables), rho, chain,
-                        platform_box)
+    return dataclasses.replace(partial, pairs=tuple(pairs), tables=tuple(tables), rho=rho)
 
 
 def _chains(world: World, fk: ChainFK, n_links: int) -> dict[int, dict[int, float]]:
