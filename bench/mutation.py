@@ -58,6 +58,8 @@ POOL = ["tests/transport/test_worker_pool_cases.py", "tests/transport/test_worke
         "tests/transport/test_faults.py"]
 GROUNDING = ["tests/test_effects.py", "tests/test_grounding_oracle.py",
              "tests/test_grounding_lazy.py", "tests/test_ssp_solver.py"]
+FREE_SPACE = ["tests/workers/test_free_space.py", "tests/workers/test_motion_edges.py",
+              "tests/workers/test_motion.py"]
 TESTS = {
     "coordinator/ssp/lao.py": SSP + ["tests/coordinator/test_hplan.py"],
     "coordinator/ssp/graph.py": SSP + ["tests/test_ssp_graph.py"],
@@ -74,6 +76,11 @@ TESTS = {
     "workers/replay.py": VALIDATE + ["tests/workers/test_collision.py"],
     "common/effects.py": GROUNDING,
     "common/conditions.py": GROUNDING,
+    "workers/free_space.py": FREE_SPACE,
+    "workers/robot_spheres.py": FREE_SPACE,
+    "workers/self_pair_tables.py": FREE_SPACE,
+    "workers/sphere_cover.py": FREE_SPACE,
+    "workers/batch_fk.py": FREE_SPACE,
 }
 """The modules mutated, each with the tests that run against its mutants."""
 NAMED_ONLY_TESTS = {
