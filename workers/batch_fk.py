@@ -4,8 +4,9 @@
 ``getDynamicsInfo``) and gives every link's URDF frame, the frame ``getLinkState(...)[4:6]``
 reports, for a batch of joint vectors: what :mod:`workers.free_space` moves its spheres with. A
 child's frame is its parent's, times the parent's inertial offset, times the joint's frame in the
-parent's inertial frame (``getJointInfo``'s ``parentFrameOrn`` is the inverse of that frame's
-rotation, a PyBullet convention), times the joint's motion. Joints that are not planned keep the
+parent's inertial frame, times the joint's motion. PyBullet's conventions: ``getJointInfo``'s
+``parentFrameOrn`` is the inverse of the joint frame's rotation composed with the child's
+inertial rotation, and its axis is in the child's inertial frame. Joints that are not planned keep the
 values the body has when the model is built (the Panda's fingers).
 """
 
@@ -45,14 +46,19 @@ class ChainFK:
         joints = []
         for j in range(n):
             info = p.getJointInfo(body, j, physicsClientId=client)
-            x, y, z, w = info[15]
             parent = info[16]
-            axis = np.asarray(info[13], dtype=float)
+            # parentFrameOrn is the inverse of the joint frame's rotation times the child's
+            # inertial rotation; the axis is given in the child's inertial frame
+            child_turn = inertial[j][:3, :3]
+            x, y, z, w = info[15]
+            pre = transform(info[14], (-x, -y, -z, w))
+            pre[:3, :3] = pre[:3, :3] @ child_turn.T
+            axis = child_turn @ np.asarray(info[13], dtype=float)
             norm = np.linalg.norm(axis)
             unit = axis / norm if norm > 0 else axis
             joint = _Joint(
                 parent=parent,
-                pre=inertial[parent] @ transform(info[14], (-x, -y, -z, w)),
+                pre=inertial[parent] @ pre,
                 kind=info[2],
                 axis=unit,
                 column=columns.get(j, -1),

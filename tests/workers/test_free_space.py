@@ -6,6 +6,7 @@ come out the same with and without it, for fewer PyBullet checks."""
 
 from __future__ import annotations
 
+import math
 import random
 
 import numpy as np
@@ -128,6 +129,50 @@ def test_a_held_box_against_the_scene_and_the_arm(held_box):
     world = held_box.world
     _assert_sound(held_box, _random_configs(world, 1500, 5), least=0.4)
     _assert_sound(held_box, _near_contact(held_box, 1500, 6), least=0.0)
+
+
+def test_a_held_box_carrying_another(held_box):
+    """``box06`` rides 8 cm above the held ``box05`` (a glass on a tray): it meets the scene and
+    every link, the gripper's too."""
+    world = held_box.world
+    carrier = CollisionChecker(world, held_box.held, carried=[("box06", Pose((0.0, 0.0, -0.08)))])
+    try:
+        _assert_sound(carrier, _random_configs(world, 1500, 17), least=0.3)
+        _assert_sound(carrier, _near_contact(carrier, 1500, 18), least=0.0)
+    finally:
+        attach(world, None)
+
+
+@pytest.fixture(scope="module")
+def two_cubes():
+    """The bolted Panda alone with two 2 cm cubes, far from everything."""
+    from common.scene import Body, Box, Scene, panda_robot
+    from tests.workers.worlds import world_of
+
+    cubes = tuple(Body(name, Box((0.01, 0.01, 0.01)), Pose((x, 0.6, 0.01)), movable=True)
+                  for name, x in (("held", 0.0), ("rider", 0.1)))
+    yield from world_of(Scene(cubes, panda_robot()))
+
+
+def test_a_carried_body_on_the_fingers_is_never_proved_free(two_cubes):
+    """Unlike the held object, what rides on it meets the gripper's links: a cube held between
+    the fingertips carries one pressed into the left finger; it touches the finger alone, so
+    every state collides, and none is proved free."""
+    world = two_cubes
+    set_config(world, world.scene.robot.home)
+    ee = ee_pose(world)
+    grasp = grasp_from_poses(ee, ee)
+    on_finger = Pose((0.0, 0.045, 0.0))  # in the held cube's frame: the ee's, 4.5 cm sideways
+    carrier = CollisionChecker(world, HeldObject("held", grasp), carried=[("rider", on_finger)])
+    try:
+        home = world.scene.robot.home
+        assert {(c.body_a, c.link_b) for c in carrier.contacts(home)} == {
+            ("rider", "panda_leftfinger")}
+        states = _random_configs(world, 300, 19)
+        assert all(carrier(q) for q in states)
+        assert not carrier.certificate(states).any()
+    finally:
+        attach(world, None)
 
 
 def test_ignored_bodies_are_not_obstacles(table_world):
@@ -328,3 +373,135 @@ def test_a_process_warms_up_before_building_a_certificate(table_world, monkeypat
     assert not free_space._cache
     assert checker.certify(a, b, 100, steps).any()
     assert free_space._cache
+
+
+def test_frames_of_a_robot_with_other_axes_are_pybullets():
+    """R2-D2 (pybullet_data): joints about x and -z, a prismatic one, fixed ones, joint frames
+    turned about y and z, links whose inertial frames are turned: every link frame against
+    getLinkState."""
+    from workers.batch_fk import ChainFK
+    from workers.world import connect
+
+    cid = connect()
+    try:
+        body = p.loadURDF("r2d2.urdf", useFixedBase=True, physicsClientId=cid)
+        moving = [j for j in range(p.getNumJoints(body, physicsClientId=cid))
+                  if p.getJointInfo(body, j, physicsClientId=cid)[2] != p.JOINT_FIXED]
+        fk = ChainFK(body, cid, moving)
+        rng = np.random.default_rng(20)
+        q = rng.uniform(-1.5, 1.5, size=(10, len(moving)))
+        pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+        inertial = p.getDynamicsInfo(body, -1, physicsClientId=cid)[3:5]
+        root_pos, root_orn = p.multiplyTransforms(pos, orn, *p.invertTransform(*inertial))
+        root = np.eye(4)
+        root[:3, :3] = np.array(p.getMatrixFromQuaternion(root_orn)).reshape(3, 3)
+        root[:3, 3] = root_pos
+        frames = fk.frames(q, root)
+        for row, frame in zip(q, frames):
+            for j, v in zip(moving, row):
+                p.resetJointState(body, j, v, physicsClientId=cid)
+            for link in range(p.getNumJoints(body, physicsClientId=cid)):
+                state = p.getLinkState(body, link, computeForwardKinematics=1,
+                                       physicsClientId=cid)
+                rotation = np.array(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+                assert np.abs(frame[link + 1, :3, 3] - state[4]).max() < 1e-5, link
+                assert np.abs(frame[link + 1, :3, :3] - rotation).max() < 1e-5, link
+    finally:
+        p.disconnect(cid)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.floats(-0.2, 0.2), st.floats(-0.2, 0.2), st.floats(-0.2, 0.2),
+                          st.floats(0.001, 0.1)), min_size=1, max_size=12))
+def test_a_ball_holds_every_sphere_it_is_around(spheres):
+    from workers.robot_spheres import ball_around
+    from workers.sphere_cover import Spheres
+
+    data = np.array(spheres)
+    center, radius = ball_around(Spheres(data[:, :3], data[:, 3]))
+    assert (np.linalg.norm(data[:, :3] - center, axis=1) + data[:, 3] <= radius + 1e-12).all()
+
+
+@pytest.mark.parametrize("aspect", [1.0, 1.5, 2.0, 3.0, 7.0, 40.0])
+def test_a_box_of_any_aspect_is_covered_whole_and_a_rod_thinly(aspect):
+    """A box's hull (random points inside it) lies in its cover, whatever its proportions and
+    direction; and the cover of a rod is about as thin as the rod."""
+    rng = np.random.default_rng(int(aspect * 10))
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    side = np.cross(axis, (0.0, 0.0, 1.0) if abs(axis[2]) < 0.9 else (1.0, 0.0, 0.0))
+    side /= np.linalg.norm(side)
+    third = np.cross(axis, side)
+    half = np.array([0.05 * aspect, 0.05, 0.05])
+    corners = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)]) * half
+    basis = np.stack([axis, side, third])
+    cover = capsule_cover(corners @ basis, pad=0.0)
+    inside = rng.uniform(-1, 1, size=(400, 3)) * half @ basis
+    gap = np.linalg.norm(inside[:, None] - cover.centers[None], axis=-1) - cover.radii
+    assert (gap.min(axis=1) <= 1e-9).all()
+    if 3.0 <= aspect <= 10.0:  # a rod, along its axis: spheres not much wider than the rod
+        assert cover.radii.max() <= 1.2 * np.linalg.norm(half[1:]), cover.radii.max()
+
+
+@pytest.mark.parametrize("shape", ["sphere", "box", "cylinder", "capsule"])
+def test_primitive_covers_hold_what_rays_hit(shape):
+    """A primitive body's cover (in its frame) holds every point a ray hits on it, 2 mm in."""
+    from workers.sphere_cover import body_cover
+    from workers.world import connect
+
+    cid = connect()
+    try:
+        kinds = {"sphere": dict(shapeType=p.GEOM_SPHERE, radius=0.07),
+                 "box": dict(shapeType=p.GEOM_BOX, halfExtents=[0.12, 0.04, 0.02]),
+                 "cylinder": dict(shapeType=p.GEOM_CYLINDER, radius=0.03, height=0.2),
+                 "capsule": dict(shapeType=p.GEOM_CAPSULE, radius=0.03, height=0.2)}
+        collision = p.createCollisionShape(physicsClientId=cid, **kinds[shape])
+        pos, orn = (0.3, -0.2, 0.5), p.getQuaternionFromEuler((0.4, -0.7, 1.1))
+        body = p.createMultiBody(0.0, collision, -1, pos, orn, physicsClientId=cid)
+        cover = body_cover(body, cid)
+        rotation = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
+        centers = cover.centers @ rotation.T + np.asarray(pos)
+        directions = np.random.default_rng(21).normal(size=(300, 3))
+        directions /= np.linalg.norm(directions, axis=1)[:, None]
+        hits = [h[3] for h in p.rayTestBatch((np.asarray(pos) + 0.5 * directions).tolist(),
+                                             [list(pos)] * 300, physicsClientId=cid)
+                if h[0] == body]
+        assert len(hits) > 250
+        gap = np.linalg.norm(np.asarray(hits)[:, None] - centers[None], axis=-1) - cover.radii
+        assert (gap.min(axis=1) <= -0.002).all()
+    finally:
+        p.disconnect(cid)
+
+
+def test_a_table_finds_the_cell_of_a_state_at_its_edges(table_world):
+    """Cells are CELL_WIDTH wide from the lower limit; the upper limit falls in the last cell;
+    beyond the limits there is no cell (PyBullet judges)."""
+    import dataclasses
+
+    from workers.self_pair_tables import BLOCKED, CELL_WIDTH
+
+    table = next(t for t in robot_spheres(table_world).tables if len(t.columns) == 1)
+    column, (lo, hi) = table.columns[0], table.limits[0]
+    grid = np.full(math.ceil((hi - lo) / CELL_WIDTH), BLOCKED, dtype=np.int8)
+    grid[0] = grid[-1] = grid[3] = FREE
+    mine = dataclasses.replace(table, cells=grid)
+    values = [lo, lo + 0.999 * CELL_WIDTH, lo + 3.5 * CELL_WIDTH, lo + 4.01 * CELL_WIDTH, hi,
+              hi - 1e-9, lo - 1e-6, hi + 1e-6]
+    q = np.zeros((len(values), 7))
+    q[:, column] = values
+    assert mine.free(q).tolist() == [True, True, True, False, True, True, False, False]
+
+
+def test_the_shipped_tables_are_what_judging_them_now_gives(tmp_path, monkeypatch):
+    """``python -m workers.self_pair_tables`` run now writes what the repository holds."""
+    import workers.self_pair_tables as tables
+    from common.scene import panda_robot
+
+    shipped = dict(np.load(tables.SHIPPED))
+    monkeypatch.setattr(tables, "SHIPPED", tmp_path / "tables.npz")
+    monkeypatch.setattr(tables, "_shipped", [{}])
+    written = tables.write_shipped([panda_robot(), panda_robot(mobile=True)])
+    fresh = dict(np.load(tmp_path / "tables.npz"))
+    assert set(fresh) == set(shipped) == set(written)
+    for key in fresh:
+        assert (fresh[key] == shipped[key]).all(), key
