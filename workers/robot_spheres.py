@@ -3,11 +3,10 @@
 :func:`robot_spheres` builds, once per world, the sphere cover of every link (and of a mobile
 arm's platform), a ball around each part's spheres, the self-collision pairs PyBullet checks
 (split into those spheres judge and those joint-space tables judge,
-:mod:`workers.self_pair_tables`), and how fast each part can move: ``rho[part, column]``
-bounds the metres any point of the part moves per unit of that configuration coordinate (per
-radian of a joint or of the base's yaw: the distance from the axis, bounded by the joint
-origins on the way and the cover; per metre of a base translation: 1): how far a table's cell
-lets its links move.
+:mod:`workers.self_pair_tables`), and how fast each part can move: ``rho[part, joint]``
+bounds the metres any point of the part moves per radian of that planned joint (its distance
+from the joint's axis, bounded by the joint origins on the way and the cover): how far a
+table's cell lets its links move.
 """
 
 from __future__ import annotations
@@ -73,7 +72,7 @@ class RobotSpheres:
     ball_radii: np.ndarray
     pairs: tuple[tuple[int, int, np.ndarray, np.ndarray], ...]  # judged by spheres
     tables: tuple[PairTable, ...]
-    rho: np.ndarray  # (balls, dim)
+    rho: np.ndarray  # (balls, planned joints)
     chain: dict[int, dict[int, float]]  # link -> ancestor joint (or -1) -> origins' distance
     #: A mobile arm's platform box as PyBullet holds it: half extents and its frame in the
     #: platform's; its pairs with the links are judged against the box itself, not its cover
@@ -111,17 +110,11 @@ class RobotSpheres:
 
     def rho_of(self, link: int, reach: float) -> np.ndarray:
         """``rho`` of a body rigidly fixed to ``link`` whose points are within ``reach`` of the
-        link frame's origin (a held object on the end effector)."""
-        row = np.zeros(self.base_dims + len(self.fk.active))
+        link frame's origin."""
+        row = np.zeros(len(self.fk.active))
         for joint, distance in self.chain.get(link, {}).items():
-            if joint == -1:
-                if self.base_dims:
-                    row[0] = row[1] = 1.0
-                    row[2] = distance + reach
-            else:
-                column = self.fk.active.index(joint) if joint in self.fk.active else -1
-                if column >= 0:
-                    row[self.base_dims + column] = distance + reach
+            if joint in self.fk.active:
+                row[self.fk.active.index(joint)] = distance + reach
         return row
 
 
@@ -190,14 +183,14 @@ def _build(world: World) -> RobotSpheres | None:
     partial = RobotSpheres(fk, spec.base_dims, root, spec.base_pose.position[2], offset, radii,
                            parts, homogeneous, frames_of, np.asarray(ball_radii), (), (),
                            np.zeros(0), chain, platform_box)
-    rho = np.array([_rho(partial, k, covers[k], offset) for k in keys])
+    rho = np.array([_rho(partial, k, covers[k]) for k in keys])
     pairs, table_pairs = _split_self_pairs(world, partial, keys)
     tables = []
     if table_pairs:
         joints = robot.joint_indices
         base = spec.base_dims
-        rows = [(a, b, cols, tuple(max(rho[parts[a].ball, base + c],
-                                       rho[parts[b].ball, base + c]) for c in cols))
+        rows = [(a, b, cols, tuple(max(rho[parts[a].ball, c], rho[parts[b].ball, c])
+                                   for c in cols))
                 for a, b, cols in table_pairs]
         meshes = {link: tuple(d[4].decode() for d in p.getCollisionShapeData(
             body, link, physicsClientId=cid)) for a, b, _ in table_pairs for link in (a, b)}
@@ -224,16 +217,10 @@ def _chains(world: World, fk: ChainFK, n_links: int) -> dict[int, dict[int, floa
     return chains
 
 
-def _rho(robot: RobotSpheres, key: int, cover: Spheres, offset: np.ndarray) -> np.ndarray:
-    """The ``rho`` row of one part (see the module docstring)."""
-    if key == PLATFORM:
-        centers = cover.centers @ offset[:3, :3].T + offset[:3, 3]
-        reach = float((np.linalg.norm(centers[:, :2], axis=1) + cover.radii).max())
-        row = np.zeros(robot.base_dims + len(robot.fk.active))
-        row[0] = row[1] = 1.0
-        row[2] = reach
-        return row
-    if key == -1 and robot.root is not None:
+def _rho(robot: RobotSpheres, key: int, cover: Spheres) -> np.ndarray:
+    """The ``rho`` row of one part (see the module docstring): none for the root and the
+    platform, which no joint moves."""
+    if key in (-1, PLATFORM):
         return np.zeros(len(robot.fk.active))
     reach = float((np.linalg.norm(cover.centers, axis=1) + cover.radii).max())
     return robot.rho_of(key, reach)
