@@ -174,5 +174,54 @@ EQUIVALENT: dict[str, str] = {
     "common/conditions.py:58:15:const": "a disjunction's atom mask with atom 0 added: the "
                                         "outcome cache is keyed on one atom more, the "
                                         "outcomes are the same",
+    # The free-space certificate (2026-12-24). No answer of a motion check depends on it (it
+    # only spares checks), so "the same" below means the same proofs as well.
+    "workers/batch_fk.py:64:39:const": "-2 for a joint that is not planned: every negative "
+                                       "column means that",
+    "workers/batch_fk.py:66:83:const": "the z test of the fast path fails: the general path "
+                                       "gives the same frames",
+    "workers/batch_fk.py:66:86:const": "the z test of the fast path fails: the general path "
+                                       "gives the same frames",
+    "workers/batch_fk.py:70:78:const": "a fixed joint's motion for two equal values, the first "
+                                       "taken: the same matrix",
+    "workers/batch_fk.py:92:52:const": "reshape(-2, 4): NumPy takes any negative size as the "
+                                       "one to infer",
+    "workers/free_space.py:94:43:const": "the platform's sphere list when nothing meets it: no "
+                                         "robot is only a root and a platform",
+    "workers/free_space.py:143:56:compare0": "concatenating a single array gives it back",
+    "workers/free_space.py:181:17:compare0": "a ball whose swept box exactly touches an "
+                                             "obstacle's: differs on float equality only",
+    "workers/free_space.py:244:12:const": "the warm-up counted from 1: the certificate is built "
+                                          "one state earlier",
+    "workers/robot_spheres.py:31:10:const": "201 samples choose the same table pairs",
+    "workers/robot_spheres.py:33:12:const": "the platform keyed -3: no link is",
+    "workers/robot_spheres.py:208:43:unary": "the root's own chain entry: its rho is zero "
+                                             "whatever it holds",
+    "workers/robot_spheres.py:223:15:unary": "rho zero for link 1 instead of the root (whose "
+                                             "chain is no planned joint): no table pair has "
+                                             "link 1",
+    "workers/robot_spheres.py:223:16:const": "(-2, PLATFORM): the root's rho comes from its "
+                                             "chain instead, which holds no planned joint: "
+                                             "zero as well",
+    "workers/robot_spheres.py:239:26:const": "the pairs next in sorted order skipped: for the "
+                                             "Panda parents and children, disabled pairs, and "
+                                             "the two fingers, pinned 8 cm apart",
+    "workers/robot_spheres.py:251:32:const": "seed 1 chooses the same table pairs",
+    "workers/self_pair_tables.py:79:30:const": "at least 2 cells a table: every Panda range "
+                                               "has more",
+    "workers/self_pair_tables.py:136:60:const": "a wider search returns more points, each "
+                                                "compared with the slack: the same cells free",
+    "workers/self_pair_tables.py:155:67:const": "the scale of a robot without a URDF: no such "
+                                                "robot has tables",
+    "workers/sphere_cover.py:54:21:const": "clouds of two points: no shape gives one (a box "
+                                           "has 8, a mesh more)",
+    "workers/sphere_cover.py:54:44:const": "the spread per point instead of per axis: any "
+                                           "cloud that is not one point passes both",
+    "workers/sphere_cover.py:76:40:compare0": "np.linspace(0, 1, 1) is [0], as np.zeros(1)",
+    "workers/sphere_cover.py:76:64:const": "two spheres at the same place for one: the same "
+                                           "cover",
+    "workers/sphere_cover.py:81:29:const": "the OBJ cache holds 65 files instead of 64",
+    "workers/sphere_cover.py:116:59:const": "a sphere's dimensions are its radius three times: "
+                                            "dims[1] is dims[0]",
 }
 """Mutant id -> why it changes no behaviour (filled in from the survivors of a full run)."""

@@ -375,16 +375,17 @@ def test_a_process_warms_up_before_building_a_certificate(table_world, monkeypat
     assert free_space._cache
 
 
-def test_frames_of_a_robot_with_other_axes_are_pybullets():
-    """R2-D2 (pybullet_data): joints about x and -z, a prismatic one, fixed ones, joint frames
-    turned about y and z, links whose inertial frames are turned: every link frame against
-    getLinkState."""
+@pytest.mark.parametrize("urdf", ["r2d2.urdf", "husky/husky.urdf"])
+def test_frames_of_robots_with_other_axes_are_pybullets(urdf):
+    """R2-D2 and Husky (pybullet_data): joints about x, y and -z, a prismatic one, fixed ones,
+    joint frames turned about y and z, links whose inertial frames are turned: every link frame
+    against getLinkState."""
     from workers.batch_fk import ChainFK
     from workers.world import connect
 
     cid = connect()
     try:
-        body = p.loadURDF("r2d2.urdf", useFixedBase=True, physicsClientId=cid)
+        body = p.loadURDF(urdf, useFixedBase=True, physicsClientId=cid)
         moving = [j for j in range(p.getNumJoints(body, physicsClientId=cid))
                   if p.getJointInfo(body, j, physicsClientId=cid)[2] != p.JOINT_FIXED]
         fk = ChainFK(body, cid, moving)
@@ -505,3 +506,15 @@ def test_the_shipped_tables_are_what_judging_them_now_gives(tmp_path, monkeypatc
     assert set(fresh) == set(shipped) == set(written)
     for key in fresh:
         assert (fresh[key] == shipped[key]).all(), key
+
+
+def test_only_urdf_arms_bolted_or_mobile_have_spheres():
+    from common.scene import Box, RobotSpec, Urdf, panda_robot, uav_robot
+    from workers.robot_spheres import supported
+
+    assert supported(panda_robot()) and supported(panda_robot(mobile=True))
+    assert not supported(uav_robot())
+    assert not supported(RobotSpec(name="box", kind="fixed", shape=Box((0.1, 0.1, 0.1))))
+    flying_urdf = RobotSpec(name="drone", kind="flying", urdf=Urdf("r2d2.urdf"),
+                            base_limits=((-1, 1), (-1, 1), (0, 1), (-3, 3)))
+    assert not supported(flying_urdf)
