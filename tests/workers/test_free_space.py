@@ -411,6 +411,52 @@ def test_frames_of_robots_with_other_axes_are_pybullets(urdf):
         p.disconnect(cid)
 
 
+def test_frames_of_a_slide_along_z_and_a_turn_are_pybullets(tmp_path):
+    """A lift (prismatic along its z) carrying a wrist (revolute about z), the joint frames and
+    the wrist's inertial frame turned: a slide is not a turn, whatever its axis."""
+    from workers.batch_fk import ChainFK
+    from workers.world import connect
+
+    box = '<collision><geometry><box size="0.1 0.1 0.1"/></geometry></collision>'
+    inertia = '<inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/>'
+    urdf = f"""<robot name="lift">
+      <link name="base"><inertial><mass value="1"/>{inertia}</inertial>{box}</link>
+      <link name="carriage"><inertial><mass value="1"/>{inertia}</inertial>{box}</link>
+      <link name="wrist"><inertial><origin xyz="0.02 0 0.01" rpy="0.3 0.2 0.1"/>
+        <mass value="1"/>{inertia}</inertial>{box}</link>
+      <joint name="lift" type="prismatic"><parent link="base"/><child link="carriage"/>
+        <origin xyz="0 0 0.2" rpy="0.5 0 0"/><axis xyz="0 0 1"/>
+        <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+      <joint name="turn" type="revolute"><parent link="carriage"/><child link="wrist"/>
+        <origin xyz="0.1 0 0.1" rpy="0 0.4 0"/><axis xyz="0 0 1"/>
+        <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+    </robot>"""
+    path = tmp_path / "lift.urdf"
+    path.write_text(urdf)
+    cid = connect()
+    try:
+        body = p.loadURDF(str(path), useFixedBase=True, physicsClientId=cid)
+        fk = ChainFK(body, cid, [0, 1])
+        q = np.random.default_rng(22).uniform(-0.8, 0.8, size=(6, 2))
+        pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+        inertial = p.getDynamicsInfo(body, -1, physicsClientId=cid)[3:5]
+        root_pos, root_orn = p.multiplyTransforms(pos, orn, *p.invertTransform(*inertial))
+        root = np.eye(4)
+        root[:3, :3] = np.array(p.getMatrixFromQuaternion(root_orn)).reshape(3, 3)
+        root[:3, 3] = root_pos
+        for row, frame in zip(q, fk.frames(q, root)):
+            for j, v in enumerate(row):
+                p.resetJointState(body, j, v, physicsClientId=cid)
+            for link in (0, 1):
+                state = p.getLinkState(body, link, computeForwardKinematics=1,
+                                       physicsClientId=cid)
+                rotation = np.array(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+                assert np.abs(frame[link + 1, :3, 3] - state[4]).max() < 1e-5, link
+                assert np.abs(frame[link + 1, :3, :3] - rotation).max() < 1e-5, link
+    finally:
+        p.disconnect(cid)
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.lists(st.tuples(st.floats(-0.2, 0.2), st.floats(-0.2, 0.2), st.floats(-0.2, 0.2),
                           st.floats(0.001, 0.1)), min_size=1, max_size=12))
