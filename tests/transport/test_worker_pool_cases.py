@@ -48,15 +48,19 @@ class Impostor:
         self.jobs: list[dict] = []
         self._declared: list = []
 
-    def join(self, worker_id: str, *, protocol: int = PROTOCOL_VERSION) -> None:
+    def join(self, worker_id: str, *, protocol: int = PROTOCOL_VERSION,
+             hello: bool = True) -> None:
         """Declare what a worker declares (job subscriber, info queryable, then its token);
-        jobs that come are recorded in :attr:`jobs`, never answered."""
-        hello = WorkerHello(worker_id, "impostor-host", os.getpid(), ("pick_place",), protocol,
-                            time.time()).to_msgpack()
+        jobs that come are recorded in :attr:`jobs`, never answered. ``hello=False``: the info
+        queryable never replies."""
+        says_hello = hello
+        message = WorkerHello(worker_id, "impostor-host", os.getpid(), ("pick_place",),
+                              protocol, time.time()).to_msgpack()
         info_key = self.keys.info(worker_id)
 
         def on_query(query: zenoh.Query) -> None:
-            query.reply(info_key, hello)
+            if says_hello:
+                query.reply(info_key, message)
 
         def on_job(sample: zenoh.Sample) -> None:
             self.jobs.append(msgpack.unpackb(sample.payload.to_bytes(), raw=False))
@@ -297,8 +301,9 @@ def test_a_worker_speaking_another_protocol_is_never_given_a_job(cluster, impost
         assert "future-worker" not in pool.idle_workers()
         assert pool.submit(example_job("for-the-future"), worker_id="future-worker") is None
         first, second = cluster.worker_ids
-        assert pool.submit(example_job("proto-1"), worker_id=first) == first
-        assert pool.submit(example_job("proto-2"), worker_id=second) == second
+        # jobs that run a while, so that no answer frees a worker before the third submit
+        assert pool.submit(_slow_job("proto-1", SLOW_S), worker_id=first) == first
+        assert pool.submit(_slow_job("proto-2", SLOW_S), worker_id=second) == second
         assert pool.submit(example_job("proto-3")) is None  # only future-worker is free
         assert set(events.done("proto-1", "proto-2")) == {"proto-1", "proto-2"}
         fallback = pool.submit(example_job("proto-4"))
@@ -351,3 +356,32 @@ def test_results_from_a_worker_never_seen_or_gone_are_stale_and_the_real_answer_
     assert (own.worker_id, own.stale, own.result.status) == (real, False, "timeout")
     assert _info(cluster, real).jobs_done == counted + 1
     assert real in pool.idle_workers()
+
+
+def test_a_worker_that_never_says_hello_is_known_by_its_id(cluster, impostor):
+    """Until its hello, a worker's host and pid are read from its id (``host-pid-suffix``)."""
+    impostor.join("rack7-4242-a1b2c3", hello=False)
+    cluster.events.wait_for(lambda e: e == WorkerJoined("rack7-4242-a1b2c3"), 10.0)
+    info = _info(cluster, "rack7-4242-a1b2c3")
+    assert (info.host, info.pid, info.refiners) == ("rack7", 4242, None)
+    impostor.leave()
+    cluster.events.wait_for(lambda e: e == WorkerLeft("rack7-4242-a1b2c3"), 10.0)
+
+
+@pytest.mark.parametrize("over", [0, 1])
+def test_an_answer_of_exactly_the_size_limit_is_read(cluster, impostor, monkeypatch, over):
+    """The limit is the largest answer read: one byte more and its job is lost."""
+    import coordinator.worker_pool as pool_module
+
+    pool, events = cluster.pool, cluster.events
+    impostor.join("sized-worker")
+    events.wait_for(lambda e: e == WorkerJoined("sized-worker"), 10.0)
+    job = example_job(f"sized-{over}")
+    assert pool.submit(job, worker_id="sized-worker") == "sized-worker"
+    answer = _failed(job.job_id, 0, "x" * 100)
+    monkeypatch.setattr(pool_module, "MAX_ANSWER_BYTES", len(answer.to_msgpack()) - over)
+    impostor.answer(pool.coordinator_id, "sized-worker", answer)
+    heard = events.wait_for(lambda e: (isinstance(e, JobDone) and e.result.job_id == job.job_id)
+                            or (isinstance(e, JobLost) and e.job == job), 10.0)
+    assert isinstance(heard, JobLost if over else JobDone)
+    impostor.leave()
