@@ -125,6 +125,10 @@ class WorkerPool:
         self._left: dict[str, float] = {}
         """When each worker that left was seen leaving (monotonic): a roll call answered from
         before that does not bring it back."""
+        self._early_busy: dict[str, set[str]] = {}
+        """The coordinators busy tokens say a not yet joined worker works for: the two
+        subscribers' histories come in any order, so a busy token may come before its
+        worker's."""
         inbox = self._inbox  # the callbacks hold the queue only, never the pool
         self._results = session.declare_subscriber(
             self._keys.results_for(self.coordinator_id),
@@ -316,7 +320,10 @@ class WorkerPool:
             parts = split_worker_id(worker_id)
             if parts is not None:
                 info.host, info.pid = parts[0], parts[1]
-            self._workers[worker_id] = PooledWorker(info)
+            worker = PooledWorker(info)
+            worker.elsewhere |= self._early_busy.pop(worker_id, set())
+            set_idle_state(worker)
+            self._workers[worker_id] = worker
             self._pending.append(WorkerJoined(worker_id))
             log.info("worker %s joined", worker_id)
             self._ask_info(worker_id)
@@ -369,8 +376,17 @@ class WorkerPool:
         if pair is None:
             return
         worker_id, coordinator = pair
+        if coordinator == self.coordinator_id:
+            return
         worker = self._workers.get(worker_id)
-        if worker is None or coordinator == self.coordinator_id:
+        if worker is None:  # kept for when it joins
+            early = self._early_busy.setdefault(worker_id, set())
+            if sample_kind == zenoh.SampleKind.PUT:
+                early.add(coordinator)
+            else:
+                early.discard(coordinator)
+                if not early:
+                    del self._early_busy[worker_id]
             return
         if sample_kind == zenoh.SampleKind.PUT:
             worker.elsewhere.add(coordinator)

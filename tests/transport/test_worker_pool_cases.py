@@ -385,3 +385,26 @@ def test_an_answer_of_exactly_the_size_limit_is_read(cluster, impostor, monkeypa
                             or (isinstance(e, JobLost) and e.job == job), 10.0)
     assert isinstance(heard, JobLost if over else JobDone)
     impostor.leave()
+
+
+def test_a_busy_token_heard_before_its_worker_joined_counts_when_it_joins(cluster, impostor):
+    """The pool's subscribers to workers and to busy tokens each get their history in their own
+    order: a worker busy for another coordinator may be heard busy before it is heard at all.
+    When it joins it is busy elsewhere, not idle; when the token goes, idle."""
+    pool, events = cluster.pool, cluster.events
+    busy = impostor.session.liveliness().declare_token(Keys().busy("early-worker", "c-other"))
+    end = time.monotonic() + 5.0
+    while not any(r.ok is not None for r in
+                  cluster.session.liveliness().get(Keys().busy("early-worker", "*"),
+                                                   timeout=0.5)):
+        assert time.monotonic() < end, "the busy token is not seen"
+    events.pump(0.2)  # the pool hears it now, of a worker it does not know
+    impostor.join("early-worker")
+    events.wait_for(lambda e: e == WorkerJoined("early-worker"), 10.0)
+    assert _info(cluster, "early-worker").state == "elsewhere"
+    assert "early-worker" not in pool.idle_workers()
+    busy.undeclare()
+    _until(cluster, lambda: _info(cluster, "early-worker").state == "idle",
+           "early-worker idle once its busy token is gone")
+    impostor.leave()
+    events.wait_for(lambda e: e == WorkerLeft("early-worker"), 10.0)
