@@ -142,7 +142,7 @@ EQUIVALENT: dict[str, str] = {
     "coordinator/ssp/graph.py:107:27:binop": "h-max in steps divided by the unit cost, not "
                                              "times it: the same with cost 1, a weaker "
                                              "admissible estimate with another uniform cost",
-    "coordinator/worker_pool.py:359:37:unary": "a never-seen worker's leaving time 1.0, not "
+    "coordinator/worker_pool.py:366:37:unary": "a never-seen worker's leaving time 1.0, not "
                                                "-1.0: both are before any roll call's "
                                                "monotonic time",
     "coordinator/ssp/heuristics.py:135:19:const": "h-max 1, not 0, at a goal state: a goal "
