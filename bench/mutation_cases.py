@@ -74,7 +74,7 @@ EQUIVALENT: dict[str, str] = {
     # The coordinator, the pool and the replay world, as of 2026-12-24.
     "coordinator/worker_pool.py:89:17:const": "BUSY_BACKOFF_S 1 -> 2 s: a period no test may pin "
                                               "down without timing the pool",
-    "coordinator/worker_pool.py:231:15:compare0": "now > end for >=: differs only when two "
+    "coordinator/worker_pool.py:235:15:compare0": "now > end for >=: differs only when two "
                                                   "monotonic readings are equal",
     "coordinator/merge.py:98:12:break": "continue for break once the path leaves the DAG: "
                                         "current stays None, so every later step takes the "
