@@ -174,6 +174,9 @@ EQUIVALENT: dict[str, str] = {
     "common/conditions.py:58:15:const": "a disjunction's atom mask with atom 0 added: the "
                                         "outcome cache is keyed on one atom more, the "
                                         "outcomes are the same",
+    "coordinator/worker_pool.py:429:11:boolop": "and for or on a result's key: the subscriber "
+                                                "hears this coordinator's result keys only, so "
+                                                "the key always parses and names it",
     # The free-space certificate (2026-12-24). No answer of a motion check depends on it (it
     # only spares checks), so "the same" below means the same proofs as well.
     "workers/batch_fk.py:64:39:const": "-2 for a joint that is not planned: every negative "
