@@ -63,6 +63,7 @@ def via_point_path(
     ``start`` and ``goal`` are assumed valid. Each draw costs one check when ``v`` is invalid,
     and the two motions are checked together (:func:`segments_are_valid`), so a draw with a
     colliding motion is rejected after a few checks. Draws are seeded by ``seed`` alone.
+    ``certify`` spares checks of long motions (:mod:`workers.motion_edges`).
     """
     rng = random.Random(seed)
     mid = lerp(start, deltas(start, goal, wrapped), 0.5, wrapped)
@@ -86,7 +87,7 @@ def shortcut_path(
     skipped: from each kept vertex ``i``, the farthest ``j`` whose motion ``i -> j`` is valid is
     kept next. ``known_invalid`` are index pairs not to try (e.g. the straight motion from the
     first to the last vertex, already refused). Once ``stop()`` holds, the rest of ``path`` is
-    kept as it is.
+    kept as it is. ``certify`` spares checks of long motions (:mod:`workers.motion_edges`).
     """
     out = [path[0]]
     i, last = 0, len(path) - 1
