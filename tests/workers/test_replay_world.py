@@ -131,6 +131,13 @@ def test_each_penetration_names_the_parts_that_meet_and_how_deep(make, held_name
                 points = p.getClosestPoints(distance=0.0, physicsClientId=world.client, **pair)
                 assert -min(c[8] for c in points) == pytest.approx(hit.depth, abs=1e-9), hit
                 assert hit.depth > world.margin
+                if a == world.robot and kind(hit.b) == "body" and b != world.robot:
+                    # and the link named is the deepest of the robot's in that body (a bolted
+                    # arm's root may rest in a fixed body: not counted)
+                    bolted = scene.robot.kind == "fixed" and not scene.body(hit.b).movable
+                    every = p.getClosestPoints(a, b, 0.0, physicsClientId=world.client)
+                    deepest = min(c[8] for c in every if not (bolted and c[3] == -1))
+                    assert -deepest == pytest.approx(hit.depth, abs=1e-9), hit
     finally:
         world.close()
     expected = {("robot", "body"), ("robot", "robot")}
@@ -230,3 +237,27 @@ def test_a_body_penetrates_what_it_is_put_into_and_nothing_else():
     finally:
         world.close()
     assert [(h.a, h.b) for h in hits] == [("can2", "can1")] and hits[0].depth > world.margin
+
+
+@pytest.mark.parametrize("gripper", [("base",), ()])
+def test_a_flying_robot_may_hold_a_parcel_against_its_gripper(gripper):
+    """A UAV whose gripper is its body (``"base"`` names a primitive robot's one link) carries a
+    parcel pressed 4 mm into its underside: no penetration. The same UAV with no gripper links
+    penetrates it."""
+    from common.scene import Body, Box, Scene, uav_robot
+
+    uav = replace(uav_robot(), gripper_links=gripper)
+    parcel = Body("parcel", Box((0.05, 0.05, 0.03)), Pose((2.0, 2.0, 0.03)), movable=True)
+    world = load_replay_world(Scene((parcel,), uav))
+    try:
+        world.set_config([0.0, 0.0, 1.5, 0.3])
+        held = HeldObject("parcel", Pose((0.0, 0.0, -(0.05 + 0.03 - 0.004))))
+        world.carry(held)
+        hits = world.penetrations(held)
+    finally:
+        world.close()
+    if gripper:
+        assert hits == []
+    else:
+        assert [h.a for h in hits] == ["parcel"] and hits[0].b.startswith("robot/")
+        assert hits[0].depth == pytest.approx(0.004, abs=5e-4)
