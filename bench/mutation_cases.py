@@ -189,32 +189,30 @@ EQUIVALENT: dict[str, str] = {
                                        "taken: the same matrix",
     "workers/batch_fk.py:92:52:const": "reshape(-2, 4): NumPy takes any negative size as the "
                                        "one to infer",
-    "workers/free_space.py:94:43:const": "the platform's sphere list when nothing meets it: no "
+    "workers/free_space.py:95:43:const": "the platform's sphere list when nothing meets it: no "
                                          "robot is only a root and a platform",
-    "workers/free_space.py:143:56:compare0": "concatenating a single array gives it back",
-    "workers/free_space.py:181:17:compare0": "a ball whose swept box exactly touches an "
+    "workers/free_space.py:144:56:compare0": "concatenating a single array gives it back",
+    "workers/free_space.py:182:17:compare0": "a ball whose swept box exactly touches an "
                                              "obstacle's: differs on float equality only",
-    "workers/free_space.py:244:12:const": "the warm-up counted from 1: the certificate is built "
+    "workers/free_space.py:245:12:const": "the warm-up counted from 1: the certificate is built "
                                           "one state earlier",
     "workers/robot_spheres.py:31:10:const": "201 samples choose the same table pairs",
     "workers/robot_spheres.py:33:12:const": "the platform keyed -3: no link is",
-    "workers/robot_spheres.py:208:43:unary": "the root's own chain entry: its rho is zero "
-                                             "whatever it holds",
-    "workers/robot_spheres.py:223:15:unary": "rho zero for link 1 instead of the root (whose "
+    "workers/robot_spheres.py:213:15:unary": "rho zero for link 1 instead of the root (whose "
                                              "chain is no planned joint): no table pair has "
                                              "link 1",
-    "workers/robot_spheres.py:223:16:const": "(-2, PLATFORM): the root's rho comes from its "
+    "workers/robot_spheres.py:213:16:const": "(-2, PLATFORM): the root's rho comes from its "
                                              "chain instead, which holds no planned joint: "
                                              "zero as well",
-    "workers/robot_spheres.py:239:26:const": "the pairs next in sorted order skipped: for the "
+    "workers/robot_spheres.py:232:26:const": "the pairs next in sorted order skipped: for the "
                                              "Panda parents and children, disabled pairs, and "
                                              "the two fingers, pinned 8 cm apart",
-    "workers/robot_spheres.py:251:32:const": "seed 1 chooses the same table pairs",
+    "workers/robot_spheres.py:244:32:const": "seed 1 chooses the same table pairs",
     "workers/self_pair_tables.py:79:30:const": "at least 2 cells a table: every Panda range "
                                                "has more",
     "workers/self_pair_tables.py:136:60:const": "a wider search returns more points, each "
                                                 "compared with the slack: the same cells free",
-    "workers/self_pair_tables.py:155:67:const": "the scale of a robot without a URDF: no such "
+    "workers/self_pair_tables.py:153:67:const": "the scale of a robot without a URDF: no such "
                                                 "robot has tables",
     "workers/sphere_cover.py:54:21:const": "clouds of two points: no shape gives one (a box "
                                            "has 8, a mesh more)",

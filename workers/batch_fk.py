@@ -6,8 +6,8 @@ reports, for a batch of joint vectors: what :mod:`workers.free_space` moves its 
 child's frame is its parent's, times the parent's inertial offset, times the joint's frame in the
 parent's inertial frame, times the joint's motion. PyBullet's conventions: ``getJointInfo``'s
 ``parentFrameOrn`` is the inverse of the joint frame's rotation composed with the child's
-inertial rotation, and its axis is in the child's inertial frame. Joints that are not planned keep the
-values the body has when the model is built (the Panda's fingers).
+inertial rotation, and its axis is in the child's inertial frame. Joints that are not planned
+keep the values the body has when the model is built (the Panda's fingers).
 """
 
 from __future__ import annotations

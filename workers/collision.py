@@ -91,17 +91,13 @@ class CollisionChecker:
         self._check = self._make_check(collides=True)
         #: ``is_valid(q) == not checker(q)``: the validity function motion planners take.
         self.is_valid: Callable[[Sequence[float]], bool] = self._make_check(collides=False)
-        self._certificate: list[FreeSpaceCertificate | None] = []
 
     @property
     def certificate(self) -> FreeSpaceCertificate | None:
         """Proofs that states are collision-free for this checker without PyBullet
-        (:mod:`workers.free_space`); ``None`` for a robot or an attachment it cannot model.
-        Built on first use."""
-        if not self._certificate:
-            self._certificate.append(certificate(self.world, self.held, self.carried,
-                                                 self._ignore))
-        return self._certificate[0]
+        (:mod:`workers.free_space`, which keeps one per world and attachment); ``None`` for a
+        robot or an attachment it cannot model."""
+        return certificate(self.world, self.held, self.carried, self._ignore)
 
     @property
     def certify(self) -> CertifyFn | None:

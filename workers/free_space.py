@@ -77,8 +77,9 @@ class FreeSpaceCertificate:
         self._ball_meets_fixed = np.array(
             [not (key == -1 and robot.root is not None) for key in parts])
         # parts that only the base moves (a root link, a platform)
-        self._base_only = np.array([i < len(robot.rho) and not robot.rho[i].any()
-                                    for i in range(len(ball_radii))])
+        self._base_only = np.array([not isinstance(key, tuple)
+                                    and not robot.fk.depends.get(key, frozenset())
+                                    for key in parts])
         self._base = robot.base_dims
         self._pairs = list(robot.pairs)
         gripper = set(world.robot.gripper_links)

@@ -72,8 +72,6 @@ class RobotSpheres:
     ball_radii: np.ndarray
     pairs: tuple[tuple[int, int, np.ndarray, np.ndarray], ...]  # judged by spheres
     tables: tuple[PairTable, ...]
-    rho: np.ndarray  # (balls, planned joints)
-    chain: dict[int, dict[int, float]]  # link -> ancestor joint (or -1) -> origins' distance
     #: A mobile arm's platform box as PyBullet holds it: half extents and its frame in the
     #: platform's; its pairs with the links are judged against the box itself, not its cover
     #: (a box is poorly covered by spheres, and the arm stands 1 mm above it).
@@ -107,15 +105,6 @@ class RobotSpheres:
         """``(N, S + balls, 3)``: the spheres' and balls' centres in the world."""
         return np.einsum("nsij,sj->nsi", frames[:, self.frames_of, :3, :], self.homogeneous,
                          optimize=True)
-
-    def rho_of(self, link: int, reach: float) -> np.ndarray:
-        """``rho`` of a body rigidly fixed to ``link`` whose points are within ``reach`` of the
-        link frame's origin."""
-        row = np.zeros(len(self.fk.active))
-        for joint, distance in self.chain.get(link, {}).items():
-            if joint in self.fk.active:
-                row[self.fk.active.index(joint)] = distance + reach
-        return row
 
 
 _cache: weakref.WeakKeyDictionary[World, RobotSpheres | None] = weakref.WeakKeyDictionary()
@@ -179,23 +168,22 @@ def _build(world: World) -> RobotSpheres | None:
     frames_of = np.concatenate([[f for k, f in zip(keys, ball_frames)
                                  for _ in range(len(covers[k]))], ball_frames]).astype(int)
     homogeneous = np.hstack([centers, np.ones((len(centers), 1))])
-    chain = _chains(world, fk, n_links)
     partial = RobotSpheres(fk, spec.base_dims, root, spec.base_pose.position[2], offset, radii,
                            parts, homogeneous, frames_of, np.asarray(ball_radii), (), (),
-                           np.zeros(0), chain, platform_box)
-    rho = np.array([_rho(partial, k, covers[k]) for k in keys])
+                           platform_box)
     pairs, table_pairs = _split_self_pairs(world, partial, keys)
     tables = []
     if table_pairs:
+        chains = _chains(world, fk, n_links)
+        rho = {k: _rho(fk, chains, k, covers[k]) for k in keys}
         joints = robot.joint_indices
         base = spec.base_dims
-        rows = [(a, b, cols, tuple(max(rho[parts[a].ball, c], rho[parts[b].ball, c])
-                                   for c in cols))
+        rows = [(a, b, cols, tuple(max(rho[a][c], rho[b][c]) for c in cols))
                 for a, b, cols in table_pairs]
         meshes = {link: tuple(d[4].decode() for d in p.getCollisionShapeData(
             body, link, physicsClientId=cid)) for a, b, _ in table_pairs for link in (a, b)}
         tables = tables_for(spec, rows, joints, robot.limits[base:], meshes)
-    return dataclasses.replace(partial, pairs=tuple(pairs), tables=tuple(tables), rho=rho)
+    return dataclasses.replace(partial, pairs=tuple(pairs), tables=tuple(tables))
 
 
 def _chains(world: World, fk: ChainFK, n_links: int) -> dict[int, dict[int, float]]:
@@ -205,7 +193,7 @@ def _chains(world: World, fk: ChainFK, n_links: int) -> dict[int, dict[int, floa
     frames = fk.frames(np.zeros((1, len(fk.active))), np.eye(4))[0]
     origin = {link: frames[link + 1, :3, 3] for link in range(-1, n_links)}
     parent = {j: p.getJointInfo(body, j, physicsClientId=cid)[16] for j in range(n_links)}
-    chains: dict[int, dict[int, float]] = {-1: {-1: 0.0}}
+    chains: dict[int, dict[int, float]] = {}
     for link in range(n_links):
         distances, total, here = {link: 0.0}, 0.0, link
         while here != -1:
@@ -217,13 +205,18 @@ def _chains(world: World, fk: ChainFK, n_links: int) -> dict[int, dict[int, floa
     return chains
 
 
-def _rho(robot: RobotSpheres, key: int, cover: Spheres) -> np.ndarray:
+def _rho(fk: ChainFK, chains: dict[int, dict[int, float]], key: int, cover: Spheres
+         ) -> np.ndarray:
     """The ``rho`` row of one part (see the module docstring): none for the root and the
     platform, which no joint moves."""
+    row = np.zeros(len(fk.active))
     if key in (-1, PLATFORM):
-        return np.zeros(len(robot.fk.active))
+        return row
     reach = float((np.linalg.norm(cover.centers, axis=1) + cover.radii).max())
-    return robot.rho_of(key, reach)
+    for joint, distance in chains.get(key, {}).items():
+        if joint in fk.active:
+            row[fk.active.index(joint)] = distance + reach
+    return row
 
 
 def _checked_self_pairs(world: World, keys: Sequence[int]) -> list[tuple[int, int]]:

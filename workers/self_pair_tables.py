@@ -29,8 +29,10 @@ from pathlib import Path
 
 import numpy as np
 import pybullet as p
+import pybullet_data
 
 from common.scene import RobotSpec, Scene
+from workers.world import World, build_world, connect
 
 CELL_WIDTH = 0.025
 """Cell width (rad)."""
@@ -38,17 +40,15 @@ UNKNOWN, FREE, BLOCKED = 0, 1, 2
 SHIPPED = Path(__file__).with_name("self_pair_tables.npz")
 """The tables judged beforehand, by key (:meth:`PairTable.key`)."""
 
-_robot_alone: dict[RobotSpec, object] = {}
+_robot_alone: dict[RobotSpec, World] = {}
 """One world holding only the robot per robot spec, for the tables' distances."""
 _shipped: list[dict[str, np.ndarray]] = []
 
 
-def robot_alone(spec: RobotSpec):
+def robot_alone(spec: RobotSpec) -> World:
     """A :class:`workers.world.World` in a client of its own with ``spec`` and nothing else."""
     world = _robot_alone.get(spec)
     if world is None:
-        from workers.world import build_world, connect
-
         world = build_world(Scene(bodies=(), robot=spec), connect())
         _robot_alone[spec] = world
     return world
@@ -146,8 +146,6 @@ class PairTable:
         for name in (spec.urdf.path if spec.urdf is not None else "", *self.files):
             path = Path(name)
             if not path.is_absolute():
-                import pybullet_data
-
                 path = Path(pybullet_data.getDataPath()) / name
             digest.update(path.read_bytes() if path.is_file() else name.encode())
         described = {

@@ -124,20 +124,28 @@ def shape_cover(data: tuple, pad: float = SPHERE_PAD) -> Spheres | None:
     return Spheres(centers, spheres.radii)
 
 
-def link_cover(body: int, link: int, client: int, pad: float = SPHERE_PAD
-               ) -> Spheres | None:
-    """Spheres covering every collision shape of ``link`` of ``body``, in the link's URDF frame
-    (what ``getLinkState(...)[4:6]`` gives; a body's root: its base frame as the URDF states it).
-    Empty for a link without collision shapes; ``None`` if a shape cannot be covered."""
-    inertial = transform(*p.getDynamicsInfo(body, link, physicsClientId=client)[3:5])
+def _shapes_cover(body: int, link: int, client: int, pad: float) -> Spheres | None:
+    """Spheres covering every collision shape of ``link``, in its inertial frame (the frame
+    ``getCollisionShapeData`` gives each shape's pose in); ``None`` if one cannot be covered."""
     parts = []
     for data in p.getCollisionShapeData(body, link, physicsClientId=client):
         cover = shape_cover(data, pad)
         if cover is None:
             return None
-        centers = cover.centers @ inertial[:3, :3].T + inertial[:3, 3]
-        parts.append(Spheres(centers, cover.radii))
+        parts.append(cover)
     return Spheres.concat(parts)
+
+
+def link_cover(body: int, link: int, client: int, pad: float = SPHERE_PAD
+               ) -> Spheres | None:
+    """Spheres covering every collision shape of ``link`` of ``body``, in the link's URDF frame
+    (what ``getLinkState(...)[4:6]`` gives; a body's root: its base frame as the URDF states it).
+    Empty for a link without collision shapes; ``None`` if a shape cannot be covered."""
+    cover = _shapes_cover(body, link, client, pad)
+    if cover is None:
+        return None
+    inertial = transform(*p.getDynamicsInfo(body, link, physicsClientId=client)[3:5])
+    return Spheres(cover.centers @ inertial[:3, :3].T + inertial[:3, 3], cover.radii)
 
 
 def body_cover(body: int, client: int, pad: float = SPHERE_PAD) -> Spheres | None:
@@ -145,10 +153,4 @@ def body_cover(body: int, client: int, pad: float = SPHERE_PAD) -> Spheres | Non
     (its inertial frame); ``None`` for a body with links or an uncoverable shape."""
     if p.getNumJoints(body, physicsClientId=client):
         return None
-    parts = []
-    for data in p.getCollisionShapeData(body, -1, physicsClientId=client):
-        cover = shape_cover(data, pad)
-        if cover is None:
-            return None
-        parts.append(cover)
-    return Spheres.concat(parts)
+    return _shapes_cover(body, -1, client, pad)
