@@ -59,6 +59,30 @@ def _near_contact(checker: CollisionChecker, count: int, seed: int) -> np.ndarra
     return np.array(states[:count])
 
 
+def _pybullet_frame(body: int, link: int, cid: int) -> np.ndarray:
+    """The 4x4 URDF frame PyBullet gives ``link`` now (its base frame for -1: the inertial pose
+    ``getBasePositionAndOrientation`` reports, times the inverse inertial offset)."""
+    if link == -1:
+        pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+        inertial = p.getDynamicsInfo(body, -1, physicsClientId=cid)[3:5]
+        pos, orn = p.multiplyTransforms(pos, orn, *p.invertTransform(*inertial))
+    else:
+        pos, orn = p.getLinkState(body, link, computeForwardKinematics=1,
+                                  physicsClientId=cid)[4:6]
+    frame = np.eye(4)
+    frame[:3, :3] = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
+    frame[:3, 3] = pos
+    return frame
+
+
+def _assert_frames_are_pybullets(body: int, cid: int, frames: np.ndarray, links) -> None:
+    """Each of ``links`` at ``frames[link + 1]`` (one configuration, already set in PyBullet)."""
+    for link in links:
+        expected = _pybullet_frame(body, link, cid)
+        assert np.abs(frames[link + 1, :3, 3] - expected[:3, 3]).max() < 1e-5, link
+        assert np.abs(frames[link + 1, :3, :3] - expected[:3, :3]).max() < 1e-5, link
+
+
 def _assert_sound(checker: CollisionChecker, states: np.ndarray, least: float) -> None:
     """No state the certificate proves free collides; and it proves at least ``least`` of the
     free ones (it is worth having)."""
@@ -200,12 +224,8 @@ def test_link_frames_are_pybullets(table_world, mobile_world):
         body, cid = world.robot.body, world.client
         for q, frame in zip(configs, frames):
             set_config(world, q)
-            for link in range(p.getNumJoints(body, physicsClientId=cid)):
-                state = p.getLinkState(body, link, computeForwardKinematics=1,
-                                       physicsClientId=cid)
-                rotation = np.array(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)
-                assert np.abs(frame[link + 1, :3, 3] - state[4]).max() < 1e-5
-                assert np.abs(frame[link + 1, :3, :3] - rotation).max() < 1e-5
+            _assert_frames_are_pybullets(body, cid, frame,
+                                         range(p.getNumJoints(body, physicsClientId=cid)))
 
 
 def test_link_covers_hold_every_surface_point_pybullet_finds(table_world):
@@ -220,15 +240,8 @@ def test_link_covers_hold_every_surface_point_pybullet_finds(table_world):
             cover = link_cover(body, link, cid)
             if not len(cover):
                 continue
-            if link == -1:
-                pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)
-                inertial = p.getDynamicsInfo(body, -1, physicsClientId=cid)[3:5]
-                pos, orn = p.multiplyTransforms(pos, orn, *p.invertTransform(*inertial))
-            else:
-                pos, orn = p.getLinkState(body, link, computeForwardKinematics=1,
-                                          physicsClientId=cid)[4:6]
-            rotation = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
-            centers = cover.centers @ rotation.T + np.asarray(pos)
+            frame = _pybullet_frame(body, link, cid)
+            centers = cover.centers @ frame[:3, :3].T + frame[:3, 3]
             middle = centers.mean(axis=0)
             directions = rng.normal(size=(200, 3))
             directions /= np.linalg.norm(directions, axis=1)[:, None]
@@ -391,22 +404,11 @@ def test_frames_of_robots_with_other_axes_are_pybullets(urdf):
         fk = ChainFK(body, cid, moving)
         rng = np.random.default_rng(20)
         q = rng.uniform(-1.5, 1.5, size=(10, len(moving)))
-        pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)
-        inertial = p.getDynamicsInfo(body, -1, physicsClientId=cid)[3:5]
-        root_pos, root_orn = p.multiplyTransforms(pos, orn, *p.invertTransform(*inertial))
-        root = np.eye(4)
-        root[:3, :3] = np.array(p.getMatrixFromQuaternion(root_orn)).reshape(3, 3)
-        root[:3, 3] = root_pos
-        frames = fk.frames(q, root)
-        for row, frame in zip(q, frames):
+        for row, frame in zip(q, fk.frames(q, _pybullet_frame(body, -1, cid))):
             for j, v in zip(moving, row):
                 p.resetJointState(body, j, v, physicsClientId=cid)
-            for link in range(p.getNumJoints(body, physicsClientId=cid)):
-                state = p.getLinkState(body, link, computeForwardKinematics=1,
-                                       physicsClientId=cid)
-                rotation = np.array(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)
-                assert np.abs(frame[link + 1, :3, 3] - state[4]).max() < 1e-5, link
-                assert np.abs(frame[link + 1, :3, :3] - rotation).max() < 1e-5, link
+            _assert_frames_are_pybullets(body, cid, frame,
+                                         range(p.getNumJoints(body, physicsClientId=cid)))
     finally:
         p.disconnect(cid)
 
@@ -438,21 +440,10 @@ def test_frames_of_a_slide_along_z_and_a_turn_are_pybullets(tmp_path):
         body = p.loadURDF(str(path), useFixedBase=True, physicsClientId=cid)
         fk = ChainFK(body, cid, [0, 1])
         q = np.random.default_rng(22).uniform(-0.8, 0.8, size=(6, 2))
-        pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)
-        inertial = p.getDynamicsInfo(body, -1, physicsClientId=cid)[3:5]
-        root_pos, root_orn = p.multiplyTransforms(pos, orn, *p.invertTransform(*inertial))
-        root = np.eye(4)
-        root[:3, :3] = np.array(p.getMatrixFromQuaternion(root_orn)).reshape(3, 3)
-        root[:3, 3] = root_pos
-        for row, frame in zip(q, fk.frames(q, root)):
+        for row, frame in zip(q, fk.frames(q, _pybullet_frame(body, -1, cid))):
             for j, v in enumerate(row):
                 p.resetJointState(body, j, v, physicsClientId=cid)
-            for link in (0, 1):
-                state = p.getLinkState(body, link, computeForwardKinematics=1,
-                                       physicsClientId=cid)
-                rotation = np.array(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)
-                assert np.abs(frame[link + 1, :3, 3] - state[4]).max() < 1e-5, link
-                assert np.abs(frame[link + 1, :3, :3] - rotation).max() < 1e-5, link
+            _assert_frames_are_pybullets(body, cid, frame, (0, 1))
     finally:
         p.disconnect(cid)
 
