@@ -60,6 +60,7 @@ def _cmd_ssp(args: argparse.Namespace) -> int:
         # JSON has no infinity: a cost that overflows a float is said as "inf".
         "expected_cost": result.expected_cost if math.isfinite(result.expected_cost) else "inf",
         "states_expanded": result.states_expanded,
+        "passes": result.passes,
         "policy_size": result.policy_size,
         "atoms": len(task.atoms),
         "actions": len(task.actions),

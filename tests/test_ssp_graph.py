@@ -211,3 +211,22 @@ def test_a_trap_of_three_states_is_left_by_walking_to_its_exit(write_pddl):
     policy = traps.leaving_policy(group)
     names = {p: task.actions[graph.transitions[ids[p]][policy[ids[p]]][2]].name for p in "abc"}
     assert names == {"a": "(hop-ab)", "b": "(hop-bc)", "c": "(risk)"}
+
+
+def test_a_state_met_again_with_other_steps_left_is_not_grounded_again(write_pddl):
+    """Under a horizon a node is a (state, steps left) pair: the ring's three places come back
+    at every step. Their actions and outcomes are worked out once per state; the nodes still
+    differ by the steps left (each has its own successors, one step nearer the horizon)."""
+    task = ground(load([write_pddl("ring.pddl", RING)]))
+    graph = SearchGraph(task, 4, "hmax")
+    asked: list[int] = []
+    applicable = task.applicable
+    task.applicable = lambda state: asked.append(state) or applicable(state)  # type: ignore
+    a = task.state_from_atoms(["(at-a)"])
+    for left in (4, 3):
+        i = graph.node((a, left))
+        graph.expand(i)
+        hop = next(t for t in graph.transitions[i] if task.actions[t[2]].name == "(hop-ab)")
+        assert [graph.keys[child] for _, child in hop[1]] == [
+            (task.state_from_atoms(["(at-b)"]), left - 1)]
+    assert asked.count(a) == 1

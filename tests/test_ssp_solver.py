@@ -215,6 +215,35 @@ def test_horizon_probability_grows_with_the_horizon():
     assert values[4] == 0.0 and values[5] == pytest.approx(0.7)  # five actions at least
 
 
+DETOUR = """
+(define (domain detour)
+  (:requirements :probabilistic-effects :negative-preconditions)
+  (:predicates (start) (ledge) (path-1) (path-2) (top) (fell))
+  (:action climb :parameters () :precondition (start)
+    :effect (and (not (start)) (ledge)))
+  (:action jump :parameters () :precondition (ledge)
+    :effect (and (not (ledge)) (probabilistic 0.5 (top) 0.5 (fell))))
+  (:action walk :parameters () :precondition (start) :effect (and (not (start)) (path-1)))
+  (:action on :parameters () :precondition (path-1) :effect (and (not (path-1)) (path-2)))
+  (:action up :parameters () :precondition (path-2) :effect (and (not (path-2)) (top))))
+(define (problem detour-1) (:domain detour) (:init (start)) (:goal (top)))
+"""
+
+
+def test_a_finite_horizon_solve_settles_in_one_pass_when_its_greedy_action_switches(write_pddl):
+    """The climb looks best (two steps to the top by h-max, the walk three) until the jump is
+    expanded: it reaches the top with 0.5 only, so the root switches to the walk, whose path is
+    still unexpanded. The pass goes down it at once: the first pass leaves the whole plan
+    expanded and exact (walk, on, up: P 1, cost 3), the second changes nothing."""
+    task = ground(load([write_pddl("detour.pddl", DETOUR)]))
+    result = solve(task, horizon=3, max_time=BUDGET_S)
+    assert (result.goal_probability, result.expected_cost) == (1.0, 3.0)
+    assert [task.actions[a].name for a in result.policy.values()] == ["(walk)", "(on)", "(up)"]
+    assert result.passes == 2
+    assert result.states_expanded == 4  # start, ledge, path-1, path-2 (top: goal; fell: dead end)
+    assert _finite_horizon_values(task, 3) == (1.0, 3.0)
+
+
 # --------------------------------------------------------------------------- random problems
 ATOMS = ["a", "b", "c", "d"]
 
@@ -266,6 +295,8 @@ def test_random_problems_agree_with_brute_force(write_pddl, text, horizon):
     probability, cost = (_finite_horizon_values(task, horizon) if horizon is not None else reference_values(task))
     assert result.goal_probability == pytest.approx(probability, abs=1e-6)
     assert result.expected_cost == pytest.approx(cost, rel=1e-6, abs=1e-6)
+    if horizon is not None:  # acyclic: one pass settles the greedy graph, one confirms it
+        assert result.passes <= 2
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -283,6 +314,7 @@ def test_one_finite_horizon_solver_reused_from_every_state_agrees_with_brute_for
         probability, cost = _finite_horizon_values(task, horizon, state)
         assert result.goal_probability == pytest.approx(probability, abs=1e-6)
         assert result.expected_cost == pytest.approx(cost, rel=1e-6, abs=1e-6)
+        assert result.passes <= 2
 
 
 def _finite_horizon_values(task, horizon, state=None):

@@ -47,6 +47,7 @@ class SearchGraph:
         self.expanded = 0
         self._hmax = HMax(task) if heuristic == "hmax" else None
         self._h_cache: dict[int, tuple[float, float]] = {}
+        self._moves: dict[int, list[tuple[float, list[tuple[int, float]], int]]] = {}
 
     def __len__(self) -> int:
         return len(self.keys)
@@ -111,20 +112,13 @@ class SearchGraph:
             self._h_cache[state] = cached
         return cached
 
-    def expand(self, i: int) -> None:
-        """Generate the transitions of node ``i`` (and its new successors); a node without
-        applicable actions becomes terminal at ``(0, 0)``. An action that surely leaves the
-        state as it is (without a horizon) is left out: it reaches no goal and saves no cost,
-        but kept it would hold the state's optimistic values up by itself, P backing up to P
-        and, when it is free, C to C (a trap of one state that only the trap elimination would
-        catch, and then with a C no policy pays)."""
-        state, left = self.states[i], self.lefts[i]
+    def _moves_of(self, state: int, timed: bool) -> list[tuple[float, list[tuple[int, float]], int]]:
+        """``(cost, [(successor state, probability)], action)`` for the actions applicable in
+        ``state``, the successors distinct; without a horizon, not the actions that surely
+        leave the state as it is (see :meth:`expand`)."""
         task = self.task
-        ids = self.ids
         uses_costs = task.uses_costs
-        timed = left is not None
-        child_left = left - 1 if timed else None
-        transitions = []
+        moves = []
         for action in task.applicable(state):
             successors: dict[int, float] = {}
             cost = 0.0
@@ -133,15 +127,36 @@ class SearchGraph:
                 successors[nxt] = successors.get(nxt, 0.0) + o.probability
                 cost += o.probability * o.cost
             if not timed and len(successors) == 1 and state in successors:
-                continue  # it surely leaves the state as it is: no policy needs it (see above)
+                continue  # it surely leaves the state as it is: no policy needs it
+            moves.append((cost if uses_costs else 1.0, list(successors.items()), action))
+        return moves
+
+    def expand(self, i: int) -> None:
+        """Generate the transitions of node ``i`` (and its new successors); a node without
+        applicable actions becomes terminal at ``(0, 0)``. An action that surely leaves the
+        state as it is (without a horizon) is left out: it reaches no goal and saves no cost,
+        but kept it would hold the state's optimistic values up by itself, P backing up to P
+        and, when it is free, C to C (a trap of one state that only the trap elimination would
+        catch, and then with a C no policy pays)."""
+        state, left = self.states[i], self.lefts[i]
+        ids = self.ids
+        timed = left is not None
+        child_left = left - 1 if timed else None
+        moves = self._moves.get(state) if timed else None
+        if moves is None:
+            moves = self._moves_of(state, timed)
+            if timed:  # the same state comes back with other steps left
+                self._moves[state] = moves
+        transitions = []
+        for cost, successors, action in moves:
             succ = []
-            for nxt, p in successors.items():
+            for nxt, p in successors:
                 key = (nxt, child_left) if timed else nxt
                 child = ids.get(key)
                 if child is None:
                     child = self._add(key, nxt, child_left)
                 succ.append((p, child))
-            transitions.append((cost if uses_costs else 1.0, tuple(succ), action))
+            transitions.append((cost, tuple(succ), action))
         self.transitions[i] = tuple(transitions)
         self.expanded += 1
         if not transitions:

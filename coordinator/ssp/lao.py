@@ -26,7 +26,12 @@ Q is optimistic, and the greedy action beat them. Solved nodes are never entered
 again, by this solve or a later one, so a pass walks only the unsettled part of the greedy graph.
 Nodes on a cycle never get a label (a successor is still open when the node is backed up), so the
 cyclic part converges as before. Under a horizon the graph is acyclic, and a pass also goes on
-below a tip it has just expanded instead of waiting for the next pass.
+below a tip it has just expanded, and below a node whose greedy action its backup switched
+(backing it up again afterwards), instead of waiting for the next pass: the first pass leaves
+the greedy graph expanded and its values consistent, and the second finds nothing to change.
+Not without a horizon: a node's C grows while it sits in a trap not yet collapsed, and settling
+its P early, before the trap is found, can leave such an overgrown C standing off the greedy
+graph, no longer optimistic.
 
 The nodes, their values and transitions live in ``graph.SearchGraph`` (dense ids, flat lists).
 """
@@ -65,6 +70,7 @@ class SolveResult:
     states_expanded: int
     time_s: float
     horizon: int | None
+    passes: int = 0  # depth-first passes over the greedy graph (the solve's iterations)
 
     @property
     def policy_size(self) -> int:
@@ -138,8 +144,10 @@ class LAOStar:
         deadline = start + max_time
         expanded_before = self.expanded
         root = self.graph.node(self.root_node(state))
+        passes = 0
         while True:
             tips, p_residual, c_residual, switched = self._pass(root, deadline)
+            passes += 1
             # A pass follows the greedy graph as its backups change it, so a pass that expanded
             # nothing may still leave a tip in the final graph: look again before stopping.
             if tips == 0 and p_residual < EPSILON and not self._has_tips(root):
@@ -152,7 +160,8 @@ class LAOStar:
                 raise SolverTimeout(f"no convergence within {max_time:g} s")
         g = self.graph
         return SolveResult(g.keys[root], g.P[root], g.C[root], self.greedy_policy(g.keys[root]),
-                           self.expanded - expanded_before, time.perf_counter() - start, self.horizon)
+                           self.expanded - expanded_before, time.perf_counter() - start, self.horizon,
+                           passes)
 
     def _next_stamp(self) -> int:
         self._stamp += 1
@@ -211,11 +220,22 @@ class LAOStar:
                         d = -d
                     if d > c_residual:
                         c_residual = d
+                P[i] = bp
+                C[i] = bc
                 if best != BEST[i]:
                     switched = True
                     BEST[i] = best
-                P[i] = bp
-                C[i] = bc
+                    if deep and best >= 0:
+                        # Acyclic: the new greedy action's successors this pass has not
+                        # visited are visited now, and this node backed up again after them.
+                        fresh = [child for _, child in TRANSITIONS[i][best][1]
+                                 if mark[child] != stamp]
+                        if fresh:
+                            push(~i)
+                            for child in fresh:
+                                mark[child] = stamp
+                                push(child)
+                            continue
                 if best < 0:
                     SOLVED[i] = True
                 else:
