@@ -449,3 +449,34 @@ def test_h_max_of_a_disjunctive_goal_stays_below_its_cost(write_pddl):
     assert 0.0 <= HMax(task)(task.init) <= 1.0  # admissible: at most the optimal cost
     result = solve(task, max_time=BUDGET_S)
     assert result.goal_probability == 1.0 and result.expected_cost == pytest.approx(1.0)
+
+
+def test_the_cycle_collector_is_paused_during_a_solve_only():
+    """A solve pauses Python's cycle collector and resumes it after, also when it times out,
+    and leaves it paused when the caller had paused it."""
+    import gc
+
+    from coordinator.ssp.lao import SolverTimeout
+
+    task = ground(load([DELICATE_CANS]))
+    seen = []
+    expand = LAOStar.__dict__["_pass"]
+
+    def watching(self, root, deadline):
+        seen.append(gc.isenabled())
+        return expand(self, root, deadline)
+
+    assert gc.isenabled()
+    try:
+        LAOStar._pass = watching
+        solve(task, max_time=BUDGET_S)
+        assert seen and not any(seen) and gc.isenabled()
+        with pytest.raises(SolverTimeout):
+            solve(task, max_time=0.0)
+        assert gc.isenabled()
+        gc.disable()
+        solve(task, max_time=BUDGET_S)
+        assert not gc.isenabled()
+    finally:
+        LAOStar._pass = expand
+        gc.enable()

@@ -38,8 +38,10 @@ The nodes, their values and transitions live in ``graph.SearchGraph`` (dense ids
 
 from __future__ import annotations
 
+import gc
 import time
-from collections.abc import Hashable
+from collections.abc import Hashable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 from common.grounding import GroundTask
@@ -140,6 +142,10 @@ class LAOStar:
     # ----------------------------------------------------------------- search
     def solve(self, state: int, max_time: float = INFINITY) -> SolveResult:
         """Solve from ``state`` (see the module docstring for the objective)."""
+        with _no_cycle_collection():
+            return self._solve(state, max_time)
+
+    def _solve(self, state: int, max_time: float) -> SolveResult:
         start = time.perf_counter()
         deadline = start + max_time
         expanded_before = self.expanded
@@ -336,6 +342,22 @@ class LAOStar:
         if self.horizon is not None:
             return False  # (state, steps left) graphs are acyclic: no traps
         return self.traps.eliminate(root)
+
+
+@contextmanager
+def _no_cycle_collection() -> Iterator[None]:
+    """Python's cycle collector paused: a solve makes tens of thousands of tuples that all stay
+    in the graph, and the collections they set off, each walking the whole growing graph, took a
+    third of a solve's time. Reference counting still frees everything else; the collector
+    resumes after, unless another solve or the caller had paused it."""
+    paused = gc.isenabled()
+    if paused:
+        gc.disable()
+    try:
+        yield
+    finally:
+        if paused:
+            gc.enable()
 
 
 def solve(task: GroundTask, state: int | None = None, horizon: int | None = None,
