@@ -46,6 +46,9 @@ GRACE_S = 0.5
 watchdog stops it."""
 START_TIMEOUT_S = 120.0
 """How long a child may take to import the simulator and the refiners."""
+SPARE_AFTER_IDLE_S = 0.2
+"""How long the child waits for a job before it opens a PyBullet client for the next world
+build (:func:`workers.world.connect_spare`): not between the jobs of a busy worker."""
 
 
 def error_result(job_id: str, attempt: int, reason: str, time_s: float = 0.0,
@@ -135,6 +138,14 @@ def warm_up() -> tuple[str, ...]:
     return tuple(loaded)
 
 
+def _connect_spare() -> None:
+    try:
+        from workers.world import connect_spare
+    except ImportError:  # no PyBullet here: the jobs say so
+        return
+    connect_spare()
+
+
 def handle_job(payload: bytes, world_cache) -> RefinementResult | None:
     """The result to answer a job payload with, or ``None`` when there is no one to answer
     (the payload has no job id). Never raises an ``Exception``: a job that cannot be run is
@@ -193,9 +204,12 @@ def child_main(connection: Connection, parent_pid: int, log_level: int) -> None:
 
     threading.Thread(target=watch_parent, name="parent", daemon=True).start()
     connection.send(warm_up())
+    _connect_spare()  # for the first world, while the worker joins
     with WorldCache() as cache:
         while True:
             try:
+                if not connection.poll(SPARE_AFTER_IDLE_S):  # idle: the next world's client
+                    _connect_spare()
                 payload = connection.recv_bytes()
             except (EOFError, OSError):
                 return

@@ -115,11 +115,28 @@ class World:
         return names
 
 
+_spare_client: int | None = None
+"""A client :func:`connect_spare` opened ahead of need (opening one takes about 12 ms)."""
+
+
 def connect() -> int:
-    """Open this process's PyBullet client (DIRECT, no GUI) and return its id."""
+    """Open a PyBullet client (DIRECT, no GUI) of this process, or hand over the spare one, and
+    return its id."""
+    global _spare_client
+    client, _spare_client = _spare_client, None
+    if client is not None and p.isConnected(client):
+        return client
     client = p.connect(p.DIRECT)
     p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
     return client
+
+
+def connect_spare() -> None:
+    """Open a client for the next :func:`connect` now, while there is nothing else to do (a
+    worker waiting for its first job, or idle after a world build), unless one is open."""
+    global _spare_client
+    if _spare_client is None:
+        _spare_client = connect()
 
 
 def build_world(scene: Scene, client: int) -> World:

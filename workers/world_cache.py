@@ -19,6 +19,7 @@ worker holds one cache and passes it to every ``refine_path`` call; nothing here
 
 from __future__ import annotations
 
+import functools
 import importlib
 import logging
 import os
@@ -63,11 +64,8 @@ def known_refiners() -> dict[str, str]:
     """Refiner libraries this worker can load: the built-in ones, those registered in the
     ``stamp.refiners`` entry-point group and those in :data:`REFINERS_ENV` (name ->
     ``module:factory``)."""
-    from importlib.metadata import entry_points
-
     known = dict(BUILTIN_REFINERS)
-    for ep in entry_points(group="stamp.refiners"):
-        known[ep.name] = ep.value
+    known.update(_registered_refiners())
     extra = (part.strip() for part in os.environ.get(REFINERS_ENV, "").split(","))
     for item in filter(None, extra):
         name, sep, target = item.partition("=")
@@ -76,6 +74,15 @@ def known_refiners() -> dict[str, str]:
         else:
             log.warning("%s: %r is not NAME=module:factory; ignored", REFINERS_ENV, item)
     return known
+
+
+@functools.cache
+def _registered_refiners() -> dict[str, str]:
+    """The ``stamp.refiners`` entry points, read once: scanning the installed distributions
+    takes milliseconds, and what is installed does not change under a running worker."""
+    from importlib.metadata import entry_points
+
+    return {ep.name: ep.value for ep in entry_points(group="stamp.refiners")}
 
 
 def resolve_builtin(domain: str) -> RefinerFactory:
