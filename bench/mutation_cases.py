@@ -51,19 +51,19 @@ EQUIVALENT: dict[str, str] = {
     "coordinator/worker_pool.py:86:14:const": "ROLL_CALL_S 5 -> 6 s: a period no test may pin "
                                               "down without timing the pool",
     # Line numbers of the solver as of the solved labels (2026-12-22).
-    "coordinator/ssp/lao.py:129:55:compare0": "bc <= INFINITY in a backup's change: an infinite "
+    "coordinator/ssp/lao.py:137:55:compare0": "bc <= INFINITY in a backup's change: an infinite "
                                               "cost is a change for one pass, then old and new "
                                               "are both infinite; the same values",
-    "coordinator/ssp/lao.py:197:41:compare0": "qp > bp - TIE for >=: differs only when the two "
+    "coordinator/ssp/lao.py:212:41:compare0": "qp > bp - TIE for >=: differs only when the two "
                                               "floats are exactly TIE apart",
-    "coordinator/ssp/lao.py:235:20:continue": "break after a fresh tip turns terminal: the pass "
+    "coordinator/ssp/lao.py:261:20:continue": "break after a fresh tip turns terminal: the pass "
                                               "ends early and the next one goes on; the same "
                                               "values, more passes",
-    "coordinator/ssp/lao.py:283:8:return-none": "_has_tips returns None for False: only its "
+    "coordinator/ssp/lao.py:309:8:return-none": "_has_tips returns None for False: only its "
                                                 "truth is read",
-    "coordinator/ssp/graph.py:72:26:const": "a fresh node's best -2, not -1: every reader "
+    "coordinator/ssp/graph.py:73:26:const": "a fresh node's best -2, not -1: every reader "
                                             "tests best < 0",
-    "coordinator/ssp/graph.py:98:31:const": "1 step, not 0, for a state the zero heuristic finds "
+    "coordinator/ssp/graph.py:99:31:const": "1 step, not 0, for a state the zero heuristic finds "
                                             "open: steps only count against steps left, and a "
                                             "node with none left is terminal before",
     "coordinator/ssp/traps.py:75:24:compare0": "one more sweep of the leaving policy once "
@@ -100,15 +100,15 @@ EQUIVALENT: dict[str, str] = {
     "coordinator/worker_pool.py:114:86:const": "a coordinator id of 10 hex digits, not 8",
     "coordinator/pool_workers.py:75:27:const": "refused_until 1.0, not 0.0: monotonic time is "
                                                "seconds since boot, past 1 before any pool",
-    "coordinator/ssp/lao.py:110:23:unary": "the argmax's first best 1, not -1: the first "
+    "coordinator/ssp/lao.py:118:23:unary": "the argmax's first best 1, not -1: the first "
                                            "transition replaces it (any qp >= 0 beats bp -1), "
                                            "and without one the dead-end branch sets -1",
-    "coordinator/ssp/lao.py:110:24:const": "the argmax's first best -2: as above",
-    "coordinator/ssp/lao.py:110:28:const": "the argmax's first bp -2.0: any qp >= 0 beats it, "
+    "coordinator/ssp/lao.py:118:24:const": "the argmax's first best -2: as above",
+    "coordinator/ssp/lao.py:118:28:const": "the argmax's first bp -2.0: any qp >= 0 beats it, "
                                            "as it beats -1.0",
-    "coordinator/ssp/lao.py:118:15:compare0": "qp >= bp + TIE for >: differs only when the two "
+    "coordinator/ssp/lao.py:126:15:compare0": "qp >= bp + TIE for >: differs only when the two "
                                               "floats are exactly TIE apart",
-    "coordinator/ssp/graph.py:72:25:unary": "a fresh node's best 1, not -1: it is read only "
+    "coordinator/ssp/graph.py:73:25:unary": "a fresh node's best 1, not -1: it is read only "
                                             "after its expansion's backup sets it",
     "coordinator/ssp/traps.py:48:12:return-none": "no leaving policy (None for {}) for a set "
                                                   "without an exit: it is asked only of sets "
@@ -119,8 +119,8 @@ EQUIVALENT: dict[str, str] = {
                                              "together",
     "common/conditions.py:70:4:return-none": "is_true answering None: it only shortens a "
                                              "condition that always holds, kept as it is",
-    "coordinator/ssp/lao.py:151:15:compare0": "the clock check at >= for >: equal readings only",
-    "coordinator/ssp/lao.py:184:19:boolop": "every node backed up by _backup once a set is "
+    "coordinator/ssp/lao.py:165:15:compare0": "the clock check at >= for >: equal readings only",
+    "coordinator/ssp/lao.py:199:19:boolop": "every node backed up by _backup once a set is "
                                             "collapsed: the same backup as the inline one for "
                                             "a node outside every set",
     "coordinator/policy_dag.py:168:49:unary": "a leaving node's reach added, not taken off, in "
@@ -135,11 +135,11 @@ EQUIVALENT: dict[str, str] = {
                                                    "monotonic instant, the later listed",
     "workers/replay.py:246:62:const": "the held object's contacts asked within 1 m, not 0: "
                                       "only those deeper than the margin count either way",
-    "coordinator/ssp/lao.py:208:19:boolop": "a C change counted where either side is "
+    "coordinator/ssp/lao.py:223:19:boolop": "a C change counted where either side is "
                                             "infinite: one more pass, the same values",
     "coordinator/ssp/lao.py:212:23:compare0": "the C residual kept at >= for >: the same "
                                               "maximum",
-    "coordinator/ssp/graph.py:107:27:binop": "h-max in steps divided by the unit cost, not "
+    "coordinator/ssp/graph.py:108:27:binop": "h-max in steps divided by the unit cost, not "
                                              "times it: the same with cost 1, a weaker "
                                              "admissible estimate with another uniform cost",
     "coordinator/worker_pool.py:366:37:unary": "a never-seen worker's leaving time 1.0, not "
