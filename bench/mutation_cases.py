@@ -54,13 +54,11 @@ EQUIVALENT: dict[str, str] = {
     "coordinator/ssp/lao.py:137:55:compare0": "bc <= INFINITY in a backup's change: an infinite "
                                               "cost is a change for one pass, then old and new "
                                               "are both infinite; the same values",
-    "coordinator/ssp/lao.py:212:41:compare0": "qp > bp - TIE for >=: differs only when the two "
+    "coordinator/ssp/lao.py:215:41:compare0": "qp > bp - TIE for >=: differs only when the two "
                                               "floats are exactly TIE apart",
-    "coordinator/ssp/lao.py:261:20:continue": "break after a fresh tip turns terminal: the pass "
+    "coordinator/ssp/lao.py:264:20:continue": "break after a fresh tip turns terminal: the pass "
                                               "ends early and the next one goes on; the same "
                                               "values, more passes",
-    "coordinator/ssp/lao.py:309:8:return-none": "_has_tips returns None for False: only its "
-                                                "truth is read",
     "coordinator/ssp/graph.py:73:26:const": "a fresh node's best -2, not -1: every reader "
                                             "tests best < 0",
     "coordinator/ssp/graph.py:99:31:const": "1 step, not 0, for a state the zero heuristic finds "
@@ -119,8 +117,8 @@ EQUIVALENT: dict[str, str] = {
                                              "together",
     "common/conditions.py:70:4:return-none": "is_true answering None: it only shortens a "
                                              "condition that always holds, kept as it is",
-    "coordinator/ssp/lao.py:165:15:compare0": "the clock check at >= for >: equal readings only",
-    "coordinator/ssp/lao.py:199:19:boolop": "every node backed up by _backup once a set is "
+    "coordinator/ssp/lao.py:164:15:compare0": "the clock check at >= for >: equal readings only",
+    "coordinator/ssp/lao.py:198:19:boolop": "every node backed up by _backup once a set is "
                                             "collapsed: the same backup as the inline one for "
                                             "a node outside every set",
     "coordinator/policy_dag.py:168:49:unary": "a leaving node's reach added, not taken off, in "
@@ -135,9 +133,9 @@ EQUIVALENT: dict[str, str] = {
                                                    "monotonic instant, the later listed",
     "workers/replay.py:246:62:const": "the held object's contacts asked within 1 m, not 0: "
                                       "only those deeper than the margin count either way",
-    "coordinator/ssp/lao.py:223:19:boolop": "a C change counted where either side is "
+    "coordinator/ssp/lao.py:226:19:boolop": "a C change counted where either side is "
                                             "infinite: one more pass, the same values",
-    "coordinator/ssp/lao.py:212:23:compare0": "the C residual kept at >= for >: the same "
+    "coordinator/ssp/lao.py:230:23:compare0": "the C residual kept at >= for >: the same "
                                               "maximum",
     "coordinator/ssp/graph.py:108:27:binop": "h-max in steps divided by the unit cost, not "
                                              "times it: the same with cost 1, a weaker "

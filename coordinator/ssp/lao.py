@@ -154,12 +154,11 @@ class LAOStar:
         while True:
             tips, p_residual, c_residual, switched = self._pass(root, deadline)
             passes += 1
-            # A pass follows the greedy graph as its backups change it, so a pass that expanded
-            # nothing may still leave a tip in the final graph: look again before stopping.
-            if tips == 0 and p_residual < EPSILON and not self._has_tips(root):
+            if tips == 0 and p_residual < EPSILON:
                 # Probabilities have settled. Costs keep growing inside traps; collapse them.
-                # An action switch between equal values can bring unvisited nodes into the greedy
-                # graph: converged only when a pass changes neither values nor actions.
+                # A pass that switched no action (nor a set's exit) visited every successor the
+                # final greedy graph has, so with no tip expanded none is left in it: converged
+                # when a pass changes neither values nor actions.
                 if not self._eliminate_traps(root) and c_residual < EPSILON and not switched:
                     break
             if time.perf_counter() > deadline:
@@ -177,7 +176,7 @@ class LAOStar:
         """One iLAO* pass: depth-first over the greedy graph, expanding tips, backing up in post-order.
 
         Returns the number of tips expanded, the largest changes of P and of C, and whether a
-        greedy action changed. The backup and the solved label (module docstring) are written
+        greedy action (or a collapsed set's best exit) changed. The backup and the solved label (module docstring) are written
         out here (they are what a pass mostly does); ``_backup`` is the same for a fresh tip.
         """
         g = self.graph
@@ -199,7 +198,11 @@ class LAOStar:
                 if collapsed and i in collapsed:
                     dp, dc, changed = self._backup(i)
                     p_residual, c_residual = max(p_residual, dp), max(c_residual, dc)
-                    switched = switched or changed
+                    # The set's best exit may have moved with the values below it: a pass that
+                    # did not visit what lies beyond the new one is not the last.
+                    switched = switched or changed or any(
+                        mark[child] != stamp
+                        for child in self.traps.best_exit_successors(collapsed[i]))
                     continue
                 best, bp, bc = -1, -1.0, INFINITY
                 k = 0
@@ -278,35 +281,6 @@ class LAOStar:
                         mark[child] = stamp
                         stack.append(child)
         return tips, p_residual, c_residual, switched
-
-    def _greedy_children(self, i: int) -> list[int]:
-        """The successors a pass visits below an expanded node: those of its greedy action and,
-        for a member of a collapsed set, the set's other members and its best exit's successors."""
-        g = self.graph
-        best = g.best[i]
-        children = [] if best < 0 else [c for _, c in g.transitions[i][best][1]]
-        group = self.traps.collapsed.get(i)
-        if group is not None:
-            children += self.traps.extra_children(i, group)
-        return children
-
-    def _has_tips(self, root: int) -> bool:
-        """Whether the greedy graph from ``root`` reaches a node not yet expanded."""
-        g = self.graph
-        stamp = self._next_stamp()
-        g.mark[root] = stamp
-        stack = [root]
-        while stack:
-            i = stack.pop()
-            if g.solved[i]:
-                continue
-            if g.transitions[i] is None:
-                return True
-            for child in self._greedy_children(i):
-                if g.mark[child] != stamp:
-                    g.mark[child] = stamp
-                    stack.append(child)
-        return False
 
     def greedy_policy(self, root: Hashable) -> dict[Hashable, int]:
         """The greedy solution graph from node ``root``: node -> action index. Members of a
