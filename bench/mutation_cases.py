@@ -37,7 +37,7 @@ NAMED = [
           'if self.options.abstraction == "lazy":', "if False:"),
     Named("LAO* never converges (every test must fail on its budget, none hang)",
           "coordinator/ssp/lao.py",
-          "if tips == 0 and p_residual < EPSILON and not self._has_tips(root):", "if False:"),
+          "if tips == 0 and p_residual < EPSILON:", "if False:"),
     Named("a node labelled solved before its greedy successors are", "coordinator/ssp/lao.py",
           "if not SOLVED[child]:", "if False:"),
     Named("outcome cache keyed without the state", "common/ground_task.py",

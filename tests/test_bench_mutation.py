@@ -102,6 +102,15 @@ def test_every_equivalent_names_a_mutant_of_the_code_as_it_is():
     assert [k for k in EQUIVALENT if k not in ids[k.rsplit(":", 3)[0]]] == []
 
 
+def test_every_named_bug_names_one_line_of_the_code_as_it_is():
+    """A named bug replaces a text that must occur exactly once in its module (the harness
+    refuses to run otherwise): move it with the code."""
+    from mutation_cases import NAMED
+
+    for bug in NAMED:
+        assert (ROOT / bug.module).read_text().count(bug.old) == 1, bug.name
+
+
 def test_results_saved_from_many_threads_at_once_all_land(tmp_path, monkeypatch):
     """``--jobs`` runs finish mutants at once: every record is in the file, and no save
     trips over another's temporary file."""
