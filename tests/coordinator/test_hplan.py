@@ -429,3 +429,61 @@ def test_a_focus_keeps_the_jobs_below_its_nodes():
     one = min(n.id for n in state.dag.frontier() if n.lease is None)
     state.focus = frozenset({one})
     assert state.demand(100) == 1
+
+
+def test_a_crash_counts_one_failed_try_and_a_given_up_node_is_in_the_summary():
+    """TOSS with every try of h's move crashing: each crash is one failed try of h (three in
+    all), and the summary lists h among the failed nodes with the reason it was given up."""
+    solve, _ = run(TOSS, Crashing(workers_count=2), time_limit=20.0)
+    (h,) = [n for n in solve.dag.nodes if n.crashed_on]
+    assert h.failures == 3
+    assert solve.summary()["failed_nodes"] == [{"node": h.id, "reason": h.reason}]
+
+
+class CrashingAll(FakeDispatcher):
+    """Every answer to a job comes back as a crashed executor's."""
+
+    def events(self, timeout):
+        crashed = RefinementFailure(None, (), "worker error: killed by SIGSEGV")
+        return [JobDone(e.worker_id, _replace(e.result, status="crashed", concretizations=(),
+                                              failure=crashed)) if isinstance(e, JobDone) else e
+                for e in super().events(timeout)]
+
+
+def test_a_solve_whose_every_refinement_is_given_up_ends_partial_not_infeasible():
+    """ROUTES with every job crashing its worker: the first plan's node is given up after three
+    crashes and nothing is left to refine. The goal stays reachable in the abstract model
+    (nothing was learned against it), so the solve is partial with nothing covered, not
+    infeasible."""
+    solve, snaps = run(ROUTES, CrashingAll(workers_count=2), time_limit=20.0, explore=0.0)
+    assert snaps[-1].coverage == 0.0 and solve.totals().goal_probability == pytest.approx(1.0)
+    assert solve.status == "partial"
+
+
+class Timed(FakeDispatcher):
+    """Every answer says its job took 0.25 s of a worker's time."""
+
+    def events(self, timeout):
+        return [JobDone(e.worker_id, _replace(e.result, time_s=0.25))
+                if isinstance(e, JobDone) else e for e in super().events(timeout)]
+
+
+def test_the_summary_adds_up_the_worker_time_of_every_answer():
+    solve, _ = run(GATHER, Timed(workers_count=2))
+    summary = solve.summary()
+    assert summary["jobs"]["done"] >= 2
+    assert summary["worker_time_s"] == pytest.approx(0.25 * summary["jobs"]["done"])
+
+
+def test_a_node_sent_to_explore_gets_no_job_until_its_replan_lands():
+    """An exploration step turns the node into a replanning one: no job may be leased from
+    it in the same turn (its plan is about to change)."""
+    stuck = lambda a, n: () if a.args[-1:] == ("r1",) else None
+    sent_from = []
+    dispatcher = FakeDispatcher(fail=stuck)
+    scheduler, problem = submit(ROUTES, dispatcher, explore=0.5, seed=3)
+    dispatcher.on_submit = lambda job: job.steps and sent_from.append(
+        problem.state.leases[job.job_id].node.kind)
+    list(scheduler.follow(problem.id))
+    assert problem.state.stats.explorations >= 1
+    assert sent_from and "replanning" not in sent_from
