@@ -230,3 +230,86 @@ def test_a_state_met_again_with_other_steps_left_is_not_grounded_again(write_pdd
         assert [graph.keys[child] for _, child in hop[1]] == [
             (task.state_from_atoms(["(at-b)"]), left - 1)]
     assert asked.count(a) == 1
+
+
+LADDER = """
+(define (domain ladder)
+  (:requirements :probabilistic-effects :action-costs :negative-preconditions)
+  (:predicates (at-a) (at-b) (at-c) (done) (lost))
+  (:functions (total-cost) - number)
+  (:action climb-slowly :parameters () :precondition (at-a)
+    :effect (and (not (at-a)) (at-b) (increase (total-cost) 5)))
+  (:action climb :parameters () :precondition (at-a)
+    :effect (and (not (at-a)) (at-b) (increase (total-cost) 1)))
+  (:action down-ba :parameters () :precondition (at-b)
+    :effect (and (not (at-b)) (at-a) (increase (total-cost) 0)))
+  (:action up-bc :parameters () :precondition (at-b)
+    :effect (and (not (at-b)) (at-c) (increase (total-cost) 1)))
+  (:action down-cb :parameters () :precondition (at-c)
+    :effect (and (not (at-c)) (at-b) (increase (total-cost) 0)))
+  (:action risk :parameters () :precondition (and (at-c) (not (lost)))
+    :effect (and (not (at-c)) (increase (total-cost) 0.25) (probabilistic 0.5 (done) 0.5 (lost))))
+  (:action leap :parameters () :precondition (and (at-b) (not (lost)))
+    :effect (and (not (at-b)) (increase (total-cost) 0.125) (probabilistic 0.2 (done) 0.8 (lost)))))
+(define (problem ladder) (:domain ladder) (:init (at-a)) (:goal (done)))
+"""
+"""A ladder a - b - c, free to climb down; the risk at c (0.5, cost 0.25) and a cheaper leap
+at b (0.2, cost 0.125) lead out. Climbing from a has a slow way listed first."""
+
+
+def _ladder(write_pddl):
+    from coordinator.ssp.traps import Traps
+
+    task = ground(load([write_pddl("ladder.pddl", LADDER)]))
+    graph = SearchGraph(task, None, "hmax")
+    ids = {p: graph.node(task.state_from_atoms([f"(at-{p})"])) for p in "abc"}
+    for i in ids.values():
+        graph.expand(i)
+
+    def index(place, action):
+        names = [task.actions[t[2]].name for t in graph.transitions[ids[place]]]
+        return names.index(f"({action})")
+
+    return task, graph, ids, index, Traps(graph)
+
+
+def test_members_whose_greedy_actions_lead_to_a_leaving_member_keep_them(write_pddl):
+    """a climbs (the cheap way) to b, b climbs to c, c takes the risk: only c's action leaves
+    the set, but a and b reach it by their own, so all three keep their greedy actions (the
+    cost backups chose them); a walk to the exit would take the slow climb, listed first."""
+    task, graph, ids, index, traps = _ladder(write_pddl)
+    for place, action in (("a", "climb"), ("b", "up-bc"), ("c", "risk")):
+        graph.best[ids[place]] = index(place, action)
+    group = frozenset(ids.values())
+    traps._collapse(group)
+    policy = traps.leaving_policy(group)
+    assert policy == {ids["a"]: index("a", "climb"), ids["b"]: index("b", "up-bc"),
+                      ids["c"]: index("c", "risk")}
+
+
+def test_a_set_whose_greedy_actions_all_stay_in_it_walks_to_its_surer_exit(write_pddl):
+    """Every greedy action stays in the set (a climbs, b and c climb down): the set is left by
+    its best exit, the surer risk at c (0.5) rather than the cheaper leap at b (0.2): c
+    takes it, b climbs to c, a to b (the first action that gets there, the slow one)."""
+    task, graph, ids, index, traps = _ladder(write_pddl)
+    for place, action in (("a", "climb"), ("b", "down-ba"), ("c", "down-cb")):
+        graph.best[ids[place]] = index(place, action)
+    group = frozenset(ids.values())
+    traps._collapse(group)
+    assert traps.best_exit(group) == (ids["c"], index("c", "risk"))
+    assert traps.exit_p(group) == 0.5
+    policy = traps.leaving_policy(group)
+    assert policy == {ids["a"]: index("a", "climb-slowly"), ids["b"]: index("b", "up-bc"),
+                      ids["c"]: index("c", "risk")}
+
+
+def test_a_set_collapsed_over_part_of_an_earlier_one_absorbs_it(write_pddl):
+    """{a, b} collapsed, then {b, c}: b's earlier set joins, all three are one set, and its
+    exits are those leaving all three (the risk and the leap), not the climbs between them."""
+    task, graph, ids, index, traps = _ladder(write_pddl)
+    traps._collapse(frozenset((ids["a"], ids["b"])))
+    traps._collapse(frozenset((ids["b"], ids["c"])))
+    whole = frozenset(ids.values())
+    assert all(traps.collapsed[i] == whole for i in ids.values())
+    assert sorted(traps.exits[whole]) == sorted(
+        [(ids["b"], index("b", "leap")), (ids["c"], index("c", "risk"))])
