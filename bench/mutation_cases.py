@@ -64,6 +64,32 @@ EQUIVALENT: dict[str, str] = {
     "coordinator/ssp/graph.py:99:31:const": "1 step, not 0, for a state the zero heuristic finds "
                                             "open: steps only count against steps left, and a "
                                             "node with none left is terminal before",
+    "coordinator/ssp/lao.py:102:22:const": "the first traversal's stamp 2, not 1: marks start "
+                                           "at 0, and any stamp above it is new",
+    "coordinator/ssp/lao.py:134:11:compare0": "a dead end below TIE, not at it: differs only for "
+                                              "a P of exactly TIE (1e-9)",
+    "coordinator/ssp/lao.py:135:38:const": "a dead end's best -2, not -1: every reader tests "
+                                           "best < 0 (a collapsed member then reports a switch "
+                                           "once: one more pass, the same values)",
+    "coordinator/ssp/lao.py:157:29:compare0": "P settled at a residual of exactly EPSILON too: "
+                                              "differs only for a change of exactly 1e-10",
+    "coordinator/ssp/lao.py:207:31:unary": "the pass's argmax starting at best 1, not -1: a "
+                                           "node backed up there is expanded and not terminal, "
+                                           "so it has a transition, which replaces it",
+    "coordinator/ssp/lao.py:226:37:compare0": "a C change counted where the old C is infinite: "
+                                              "only where a cost overflowed floats, one more "
+                                              "pass, the same values",
+    "coordinator/ssp/lao.py:228:23:compare0": "a C change of 0 negated: -0.0 is 0.0",
+    "coordinator/ssp/lao.py:266:46:compare0": "the clock check inside a pass at >= for >: equal "
+                                              "readings only",
+    "coordinator/ssp/traps.py:76:20:const": "the leaving walk's flag left up after a sweep that "
+                                            "gave no member an action: a collapsed set is "
+                                            "strongly connected by actions that stay in it, so "
+                                            "the sweeps give every member one and stop",
+    "coordinator/ssp/traps.py:135:15:boolop": "a component skipped only when terminal and of P "
+                                              "0: a terminal node and a node of P 0 have no "
+                                              "greedy edge, so each is a singleton without a "
+                                              "self-loop, skipped two lines below",
     "coordinator/ssp/traps.py:75:24:compare0": "one more sweep of the leaving policy once "
                                                "every member has an action: it finds none "
                                                "to give",

@@ -480,3 +480,43 @@ def test_the_cycle_collector_is_paused_during_a_solve_only():
     finally:
         LAOStar._pass = expand
         gc.enable()
+
+
+BRIDGE_RING = """
+(define (domain bridge-ring)
+  (:requirements :probabilistic-effects :action-costs :negative-preconditions)
+  (:predicates (at-a) (at-b) (at-c) (bridge) (done) (lost))
+  (:functions (total-cost) - number)
+  (:action hop-ab :parameters () :precondition (at-a)
+    :effect (and (not (at-a)) (at-b) (increase (total-cost) 0)))
+  (:action hop-bc :parameters () :precondition (at-b)
+    :effect (and (not (at-b)) (at-c) (increase (total-cost) 0)))
+  (:action hop-ca :parameters () :precondition (at-c)
+    :effect (and (not (at-c)) (at-a) (increase (total-cost) 0)))
+  (:action risk :parameters () :precondition (at-c)
+    :effect (and (not (at-c)) (increase (total-cost) 1) (probabilistic 0.5 (bridge) 0.5 (lost))))
+  (:action cross :parameters () :precondition (bridge)
+    :effect (and (not (bridge)) (increase (total-cost) 1) (probabilistic 0.8 (done) 0.2 (lost)))))
+(define (problem bridge-ring) (:domain bridge-ring) (:init (at-a)) (:goal (done)))
+"""
+"""A free ring a -> b -> c -> a whose one way out, the risk at c, reaches a bridge that still has
+to be crossed."""
+
+
+def test_what_lies_beyond_a_collapsed_rings_exit_is_expanded_and_backed_up(write_pddl):
+    """The free ring keeps its optimistic P by itself: it is collapsed, and its members may
+    then circle (free, as good by P as the way out), so the bridge beyond the exit is reached
+    through the set's exit alone and must still be expanded and backed up. By hand: P 0.5 * 0.8
+    = 0.4, cost 1 + 0.5 * 1 = 1.5 from c (the hops are free); the policy walks to c, takes the
+    risk and crosses."""
+    task = ground(load([write_pddl("bridge-ring.pddl", BRIDGE_RING)]))
+    solver = LAOStar(task)
+    result = solver.solve(task.init, max_time=BUDGET_S)
+    assert solver.traps.collapsed
+    assert result.goal_probability == pytest.approx(0.4)
+    assert result.expected_cost == pytest.approx(1.5)
+    assert policy_goal_probability(task, result.policy, task.init) == pytest.approx(0.4)
+    names = {atoms: task.actions[result.policy[task.state_from_atoms([atoms])]].name
+             for atoms in ("(at-a)", "(at-b)", "(at-c)", "(bridge)")}
+    assert names == {"(at-a)": "(hop-ab)", "(at-b)": "(hop-bc)", "(at-c)": "(risk)",
+                     "(bridge)": "(cross)"}
