@@ -51,10 +51,10 @@ EQUIVALENT: dict[str, str] = {
     "coordinator/worker_pool.py:86:14:const": "ROLL_CALL_S 5 -> 6 s: a period no test may pin "
                                               "down without timing the pool",
     # Line numbers of the solver as of the solved labels (2026-12-22).
-    "coordinator/ssp/lao.py:137:55:compare0": "bc <= INFINITY in a backup's change: an infinite "
+    "coordinator/ssp/lao.py:146:55:compare0": "bc <= INFINITY in a backup's change: an infinite "
                                               "cost is a change for one pass, then old and new "
                                               "are both infinite; the same values",
-    "coordinator/ssp/lao.py:215:41:compare0": "qp > bp - TIE for >=: differs only when the two "
+    "coordinator/ssp/lao.py:100:29:compare0": "qp > bp - TIE for >=: differs only when the two "
                                               "floats are exactly TIE apart",
     "coordinator/ssp/lao.py:264:20:continue": "break after a fresh tip turns terminal: the pass "
                                               "ends early and the next one goes on; the same "
@@ -64,18 +64,15 @@ EQUIVALENT: dict[str, str] = {
     "coordinator/ssp/graph.py:99:31:const": "1 step, not 0, for a state the zero heuristic finds "
                                             "open: steps only count against steps left, and a "
                                             "node with none left is terminal before",
-    "coordinator/ssp/lao.py:102:22:const": "the first traversal's stamp 2, not 1: marks start "
+    "coordinator/ssp/lao.py:121:22:const": "the first traversal's stamp 2, not 1: marks start "
                                            "at 0, and any stamp above it is new",
-    "coordinator/ssp/lao.py:134:11:compare0": "a dead end below TIE, not at it: differs only for "
+    "coordinator/ssp/lao.py:143:11:compare0": "a dead end below TIE, not at it: differs only for "
                                               "a P of exactly TIE (1e-9)",
-    "coordinator/ssp/lao.py:135:38:const": "a dead end's best -2, not -1: every reader tests "
+    "coordinator/ssp/lao.py:144:38:const": "a dead end's best -2, not -1: every reader tests "
                                            "best < 0 (a collapsed member then reports a switch "
                                            "once: one more pass, the same values)",
-    "coordinator/ssp/lao.py:157:29:compare0": "P settled at a residual of exactly EPSILON too: "
+    "coordinator/ssp/lao.py:166:29:compare0": "P settled at a residual of exactly EPSILON too: "
                                               "differs only for a change of exactly 1e-10",
-    "coordinator/ssp/lao.py:207:31:unary": "the pass's argmax starting at best 1, not -1: a "
-                                           "node backed up there is expanded and not terminal, "
-                                           "so it has a transition, which replaces it",
     "coordinator/ssp/lao.py:226:37:compare0": "a C change counted where the old C is infinite: "
                                               "only where a cost overflowed floats, one more "
                                               "pass, the same values",
@@ -124,13 +121,13 @@ EQUIVALENT: dict[str, str] = {
     "coordinator/worker_pool.py:114:86:const": "a coordinator id of 10 hex digits, not 8",
     "coordinator/pool_workers.py:75:27:const": "refused_until 1.0, not 0.0: monotonic time is "
                                                "seconds since boot, past 1 before any pool",
-    "coordinator/ssp/lao.py:118:23:unary": "the argmax's first best 1, not -1: the first "
+    "coordinator/ssp/lao.py:92:19:unary": "the argmax's first best 1, not -1: the first "
                                            "transition replaces it (any qp >= 0 beats bp -1), "
                                            "and without one the dead-end branch sets -1",
-    "coordinator/ssp/lao.py:118:24:const": "the argmax's first best -2: as above",
-    "coordinator/ssp/lao.py:118:28:const": "the argmax's first bp -2.0: any qp >= 0 beats it, "
+    "coordinator/ssp/lao.py:92:20:const": "the argmax's first best -2: as above",
+    "coordinator/ssp/lao.py:92:24:const": "the argmax's first bp -2.0: any qp >= 0 beats it, "
                                            "as it beats -1.0",
-    "coordinator/ssp/lao.py:126:15:compare0": "qp >= bp + TIE for >: differs only when the two "
+    "coordinator/ssp/lao.py:100:11:compare0": "qp >= bp + TIE for >: differs only when the two "
                                               "floats are exactly TIE apart",
     "coordinator/ssp/graph.py:73:25:unary": "a fresh node's best 1, not -1: it is read only "
                                             "after its expansion's backup sets it",
@@ -143,8 +140,8 @@ EQUIVALENT: dict[str, str] = {
                                              "together",
     "common/conditions.py:70:4:return-none": "is_true answering None: it only shortens a "
                                              "condition that always holds, kept as it is",
-    "coordinator/ssp/lao.py:164:15:compare0": "the clock check at >= for >: equal readings only",
-    "coordinator/ssp/lao.py:198:19:boolop": "every node backed up by _backup once a set is "
+    "coordinator/ssp/lao.py:173:15:compare0": "the clock check at >= for >: equal readings only",
+    "coordinator/ssp/lao.py:208:19:boolop": "every node backed up by _backup once a set is "
                                             "collapsed: the same backup as the inline one for "
                                             "a node outside every set",
     "coordinator/policy_dag.py:168:49:unary": "a leaving node's reach added, not taken off, in "

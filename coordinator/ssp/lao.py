@@ -45,7 +45,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 
 from common.grounding import GroundTask
-from coordinator.ssp.graph import SearchGraph
+from coordinator.ssp.graph import SearchGraph, Transition
 from coordinator.ssp.heuristics import INFINITY
 from coordinator.ssp.traps import TIE, Traps
 
@@ -84,6 +84,25 @@ class SolveResult:
         return self.policy.get(state if self.horizon is None else (state, steps_left))
 
 
+def greedy(transitions: tuple[Transition, ...], P: list[float],
+           C: list[float]) -> tuple[int, float, float]:
+    """The index of the best of ``transitions`` under the values ``P`` and ``C`` (the higher P,
+    within :data:`~coordinator.ssp.traps.TIE`, then the lower C) and its Q, ``(P, C)``;
+    ``(-1, -1.0, inf)`` without a transition."""
+    best, bp, bc = -1, -1.0, INFINITY
+    k = 0
+    for cost, succ, _ in transitions:
+        qp = 0.0
+        qc = cost
+        for p, child in succ:
+            qp += p * P[child]
+            qc += p * C[child]
+        if qp > bp + TIE or (qp >= bp - TIE and qc < bc):
+            best, bp, bc = k, qp, qc
+        k += 1
+    return best, bp, bc
+
+
 class LAOStar:
     """A solver bound to one ground task and one horizon mode; reuses its tables across solves.
 
@@ -115,17 +134,7 @@ class LAOStar:
         g = self.graph
         P, C = g.P, g.C
         old_p = P[i]  # read first: a collapsed set writes its P into every member below
-        best, bp, bc = -1, -1.0, INFINITY
-        k = 0
-        for cost, succ, _ in g.transitions[i]:
-            qp = 0.0
-            qc = cost
-            for p, child in succ:
-                qp += p * P[child]
-                qc += p * C[child]
-            if qp > bp + TIE or (qp >= bp - TIE and qc < bc):
-                best, bp, bc = k, qp, qc
-            k += 1
+        best, bp, bc = greedy(g.transitions[i], P, C)
         group = self.traps.collapsed.get(i)
         if group is not None:
             bp = self.traps.exit_p(group)
@@ -176,8 +185,9 @@ class LAOStar:
         """One iLAO* pass: depth-first over the greedy graph, expanding tips, backing up in post-order.
 
         Returns the number of tips expanded, the largest changes of P and of C, and whether a
-        greedy action (or a collapsed set's best exit) changed. The backup and the solved label (module docstring) are written
-        out here (they are what a pass mostly does); ``_backup`` is the same for a fresh tip.
+        greedy action (or a collapsed set's best exit) changed. The residuals and the solved
+        label (module docstring) are written out here (they are what a pass mostly does);
+        ``_backup`` does the same backup for a fresh tip and a collapsed set's member.
         """
         g = self.graph
         P, C, BEST, TRANSITIONS, TERMINAL, mark = g.P, g.C, g.best, g.transitions, g.terminal, g.mark
@@ -204,17 +214,7 @@ class LAOStar:
                         mark[child] != stamp
                         for child in self.traps.best_exit_successors(collapsed[i]))
                     continue
-                best, bp, bc = -1, -1.0, INFINITY
-                k = 0
-                for cost, succ, _ in TRANSITIONS[i]:
-                    qp = 0.0
-                    qc = cost
-                    for p, child in succ:
-                        qp += p * P[child]
-                        qc += p * C[child]
-                    if qp > bp + TIE or (qp >= bp - TIE and qc < bc):
-                        best, bp, bc = k, qp, qc
-                    k += 1
+                best, bp, bc = greedy(TRANSITIONS[i], P, C)
                 if bp <= TIE:
                     bp, bc, best = 0.0, 0.0, -1
                 d = bp - P[i]
