@@ -56,9 +56,6 @@ EQUIVALENT: dict[str, str] = {
                                               "are both infinite; the same values",
     "coordinator/ssp/lao.py:100:29:compare0": "qp > bp - TIE for >=: differs only when the two "
                                               "floats are exactly TIE apart",
-    "coordinator/ssp/lao.py:264:20:continue": "break after a fresh tip turns terminal: the pass "
-                                              "ends early and the next one goes on; the same "
-                                              "values, more passes",
     "coordinator/ssp/graph.py:73:26:const": "a fresh node's best -2, not -1: every reader "
                                             "tests best < 0",
     "coordinator/ssp/graph.py:99:31:const": "1 step, not 0, for a state the zero heuristic finds "
@@ -79,6 +76,14 @@ EQUIVALENT: dict[str, str] = {
     "coordinator/ssp/lao.py:228:23:compare0": "a C change of 0 negated: -0.0 is 0.0",
     "coordinator/ssp/lao.py:266:46:compare0": "the clock check inside a pass at >= for >: equal "
                                               "readings only",
+    "coordinator/solve_state.py:199:59:const": "infeasible with coverage up to 1, not 0, once "
+                                               "the goal is out of reach: the coverage is "
+                                               "never above the goal probability, so it is 0",
+    "coordinator/ssp/lao.py:146:73:compare0": "a collapsed member's C change counted where the "
+                                              "old C is infinite: only where a cost overflowed "
+                                              "floats, one more pass, the same values",
+    "coordinator/ssp/lao.py:223:19:compare0": "the P residual kept at >= for >: the same "
+                                              "maximum",
     "coordinator/ssp/traps.py:76:20:const": "the leaving walk's flag left up after a sweep that "
                                             "gave no member an action: a collapsed set is "
                                             "strongly connected by actions that stay in it, so "
@@ -141,9 +146,6 @@ EQUIVALENT: dict[str, str] = {
     "common/conditions.py:70:4:return-none": "is_true answering None: it only shortens a "
                                              "condition that always holds, kept as it is",
     "coordinator/ssp/lao.py:173:15:compare0": "the clock check at >= for >: equal readings only",
-    "coordinator/ssp/lao.py:208:19:boolop": "every node backed up by _backup once a set is "
-                                            "collapsed: the same backup as the inline one for "
-                                            "a node outside every set",
     "coordinator/policy_dag.py:168:49:unary": "a leaving node's reach added, not taken off, in "
                                               "the leaf sums: a node that leaves a kind is "
                                               "never a leaf (leaves never change kind)",

@@ -520,3 +520,28 @@ def test_what_lies_beyond_a_collapsed_rings_exit_is_expanded_and_backed_up(write
              for atoms in ("(at-a)", "(at-b)", "(at-c)", "(bridge)")}
     assert names == {"(at-a)": "(hop-ab)", "(at-b)": "(hop-bc)", "(at-c)": "(risk)",
                      "(bridge)": "(cross)"}
+
+
+TWINS = """
+(define (domain twins)
+  (:requirements :probabilistic-effects :action-costs)
+  (:predicates (start) (done))
+  (:functions (total-cost) - number)
+  (:action FIRST :parameters () :precondition (start)
+    :effect (and (not (start)) (increase (total-cost) 1) (probabilistic 0.5 (done))))
+  (:action SECOND :parameters () :precondition (start)
+    :effect (and (not (start)) (increase (total-cost) 1) (probabilistic 0.5 (done)))))
+(define (problem twins-1) (:domain twins) (:init (start)) (:goal (done)))
+"""
+
+
+@pytest.mark.parametrize("first, second", [("left", "right"), ("right", "left")])
+def test_of_actions_equal_in_p_and_cost_the_policy_takes_the_first_declared(
+        write_pddl, first, second):
+    """Two actions alike in every way: the solver's choice between equals is the domain's
+    order, so the same file always gives the same policy, and swapping them swaps it."""
+    text = TWINS.replace("FIRST", first).replace("SECOND", second)
+    task = ground(load([write_pddl("twins.pddl", text)]))
+    result = solve(task, max_time=BUDGET_S)
+    assert (result.goal_probability, result.expected_cost) == (0.5, 1.0)
+    assert task.actions[result.policy[task.init]].name == f"({first})"
