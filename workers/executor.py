@@ -46,9 +46,6 @@ GRACE_S = 0.5
 watchdog stops it."""
 START_TIMEOUT_S = 120.0
 """How long a child may take to import the simulator and the refiners."""
-SPARE_AFTER_IDLE_S = 0.2
-"""How long the child waits for a job before it opens a PyBullet client for the next world
-build (:func:`workers.world.connect_spare`): not between the jobs of a busy worker."""
 
 
 def error_result(job_id: str, attempt: int, reason: str, time_s: float = 0.0,
@@ -208,8 +205,6 @@ def child_main(connection: Connection, parent_pid: int, log_level: int) -> None:
     with WorldCache() as cache:
         while True:
             try:
-                if not connection.poll(SPARE_AFTER_IDLE_S):  # idle: the next world's client
-                    _connect_spare()
                 payload = connection.recv_bytes()
             except (EOFError, OSError):
                 return

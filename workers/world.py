@@ -133,7 +133,7 @@ def connect() -> int:
 
 def connect_spare() -> None:
     """Open a client for the next :func:`connect` now, while there is nothing else to do (a
-    worker waiting for its first job, or idle after a world build), unless one is open."""
+    worker joining, before its first job), unless one is open."""
     global _spare_client
     if _spare_client is None:
         _spare_client = connect()
