@@ -362,7 +362,9 @@ def test_values_beyond_a_collapsed_trap_keep_being_backed_up(write_pddl):
     """At (at c1) every action but the jump is a self-loop or climbs a chain of singleton traps
     (lit atoms only ever get added). The greedy action of a collapsed state may be a self-loop
     while its value comes from an exit, so what lies past the exit must keep being backed up:
-    it once was not, and the solver never converged (P stuck near 0.9, cost growing)."""
+    it once was not, and the solver never converged (P stuck near 0.9, cost growing). The
+    solver now settles this one without collapsing a trap; the bridge ring below is the case
+    where one is collapsed and what lies past its exit must be expanded."""
     task = ground(load([write_pddl("jumps.pddl", JUMPS)]))
     result = solve(task, max_time=30)
     probability, cost = reference_values(task)
