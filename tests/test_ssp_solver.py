@@ -453,7 +453,7 @@ def test_h_max_of_a_disjunctive_goal_stays_below_its_cost(write_pddl):
     assert result.goal_probability == 1.0 and result.expected_cost == pytest.approx(1.0)
 
 
-def test_the_cycle_collector_is_paused_during_a_solve_only():
+def test_the_cycle_collector_is_paused_during_a_solve_only(monkeypatch):
     """A solve pauses Python's cycle collector and resumes it after, also when it times out,
     and leaves it paused when the caller had paused it."""
     import gc
@@ -462,15 +462,15 @@ def test_the_cycle_collector_is_paused_during_a_solve_only():
 
     task = ground(load([DELICATE_CANS]))
     seen = []
-    expand = LAOStar.__dict__["_pass"]
+    one_pass = LAOStar._pass
 
-    def watching(self, root, deadline):
+    def watched(self, root, deadline):
         seen.append(gc.isenabled())
-        return expand(self, root, deadline)
+        return one_pass(self, root, deadline)
 
+    monkeypatch.setattr(LAOStar, "_pass", watched)
     assert gc.isenabled()
     try:
-        LAOStar._pass = watching
         solve(task, max_time=BUDGET_S)
         assert seen and not any(seen) and gc.isenabled()
         with pytest.raises(SolverTimeout):
@@ -480,7 +480,6 @@ def test_the_cycle_collector_is_paused_during_a_solve_only():
         solve(task, max_time=BUDGET_S)
         assert not gc.isenabled()
     finally:
-        LAOStar._pass = expand
         gc.enable()
 
 
