@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import dataclass
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -324,16 +325,23 @@ def test_a_solve_whose_every_route_fails_ends_infeasible():
     assert solve.dag.root.kind == "dead_end"  # the last replan's plan reaches nothing
 
 
+@dataclass
 class Crashing(FakeDispatcher):
-    """Every answer to a job that moves along ``rh`` comes back as a crashed executor's."""
+    """Every answer to a job that moves along ``along`` (every job when ``None``) comes back as
+    a crashed executor's."""
+
+    along: str | None = "rh"
 
     def events(self, timeout):
         crashed = RefinementFailure(None, (), "worker error: killed by SIGSEGV")
         return [JobDone(e.worker_id, _replace(e.result, status="crashed", concretizations=(),
                                               failure=crashed))
-                if isinstance(e, JobDone) and "rh" in {a for s in e.result.concretizations
-                                                        for a in s.action.args} else e
+                if isinstance(e, JobDone) and self._crashes(e.result) else e
                 for e in super().events(timeout)]
+
+    def _crashes(self, result) -> bool:
+        return self.along is None or self.along in {
+            a for s in result.concretizations for a in s.action.args}
 
 
 def test_a_node_whose_job_crashes_workers_three_times_is_given_up_and_the_rest_solves():
@@ -440,22 +448,13 @@ def test_a_crash_counts_one_failed_try_and_a_given_up_node_is_in_the_summary():
     assert solve.summary()["failed_nodes"] == [{"node": h.id, "reason": h.reason}]
 
 
-class CrashingAll(FakeDispatcher):
-    """Every answer to a job comes back as a crashed executor's."""
-
-    def events(self, timeout):
-        crashed = RefinementFailure(None, (), "worker error: killed by SIGSEGV")
-        return [JobDone(e.worker_id, _replace(e.result, status="crashed", concretizations=(),
-                                              failure=crashed)) if isinstance(e, JobDone) else e
-                for e in super().events(timeout)]
-
-
 def test_a_solve_whose_every_refinement_is_given_up_ends_partial_not_infeasible():
     """ROUTES with every job crashing its worker: the first plan's node is given up after three
     crashes and nothing is left to refine. The goal stays reachable in the abstract model
     (nothing was learned against it), so the solve is partial with nothing covered, not
     infeasible."""
-    solve, snaps = run(ROUTES, CrashingAll(workers_count=2), time_limit=20.0, explore=0.0)
+    solve, snaps = run(ROUTES, Crashing(workers_count=2, along=None), time_limit=20.0,
+                       explore=0.0)
     assert snaps[-1].coverage == 0.0 and solve.totals().goal_probability == pytest.approx(1.0)
     assert solve.status == "partial"
 
